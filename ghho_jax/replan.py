@@ -14,6 +14,13 @@ episodes; one compilation). After each chunk, for every episode still running:
   ``max_replans`` times; after that a stuck episode ends as stuck);
 * the next chunk resumes from the last pose and velocity. Scenario time carries over: the moving
   discs' phases are advanced by the elapsed time, so they are where they would have been.
+
+Each chunk's batched DWA call goes through :func:`ghho_jax.planners.common.sharded_call`, like the
+plain ``ghho-dwa`` episodes (:func:`ghho_jax.fusion._run_dwa`): the episodes and their stacked
+worlds are padded to a multiple of the device count and sharded over a 1-D mesh of ``devices``
+devices (default: all JAX sees); ``device_batch`` fixes the per-device vmap width. The host-side
+sensing and replanning between chunks are per episode, so the results do not depend on how the
+batch was split.
 """
 from __future__ import annotations
 
@@ -54,19 +61,28 @@ def _nearest_free(occ: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | N
 def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, goals: np.ndarray,
                    subgoal_list: list[np.ndarray | None], max_steps: int, *, seeds: Sequence[int],
                    global_config: dict[str, Any] | None, global_algo: str | None = None,
-                   chunk_s: float = 10.0, max_replans: int = 5) -> dict[str, np.ndarray]:
+                   chunk_s: float = 10.0, max_replans: int = 5, devices: int | None = None,
+                   device_batch: int | None = None) -> dict[str, np.ndarray]:
     """Run the replanning episodes; returns the same dict of (B, max_steps) traces and (B,) flags as
-    the plain DWA run, plus ``replans`` (B,)."""
-    import jax.numpy as jnp
-
+    the plain DWA run, plus ``replans`` (B,). ``devices`` (default: all JAX sees) and
+    ``device_batch`` shard each chunk's episode batch (:func:`ghho_jax.planners.common.sharded_call`);
+    the global replans take ``global_config={"devices": N}``."""
+    from ghho_jax.batch import select_devices
     from ghho_jax.dwa import stack_worlds
     from ghho_jax.dwa.episode import _episode_fn
+    from ghho_jax.errors import check_number
     from ghho_jax.fusion import _pad_subgoals, global_plans, subgoals_from_path, world_for
     from ghho_jax.geometry import inflate_occupancy
     from ghho_jax.maps import GridMap
+    from ghho_jax.planners.common import sharded_call
 
     if chunk_s <= 0 or not math.isfinite(chunk_s):
         raise InputError("chunk_s", chunk_s, "must be a positive number of seconds")
+    # fail before the first chunk, not inside it
+    if devices is not None:
+        devices = len(select_devices(devices))
+    if device_batch is not None:
+        device_batch = int(check_number("device_batch", device_batch, integer=True, minimum=1))
     algo = global_algo or "ghho"
     b_n = len(scenarios)
     chunk = max(1, int(round(chunk_s / config.dt)))
@@ -108,9 +124,15 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
         # straight to the compiled episode: a resumed pose may legitimately touch a moving disc,
         # which run_episodes' start check would reject
         stacked = stack_worlds(worlds)
-        res, tr = _episode_fn(config, chunk, True, True)(
-            stacked, jnp.asarray(pose), jnp.asarray(goals, jnp.float32), jnp.asarray(subgoals),
-            jnp.asarray(n_sub), jnp.zeros(b_n, jnp.float32), jnp.zeros(stacked.box_valid.shape, bool))
+        fn = _episode_fn(config, chunk, True, True)
+        rows = {"world": stacked, "start": np.asarray(pose, np.float32),
+                "goal": np.asarray(goals, np.float32), "subgoals": np.asarray(subgoals, np.float32),
+                "n": np.asarray(n_sub, np.int32), "t0": np.zeros(b_n, np.float32),
+                "sensed": np.zeros(stacked.box_valid.shape, bool)}
+        (res, tr), _, _ = sharded_call(
+            ("dwa-replan", config, chunk),
+            lambda r, _: fn(r["world"], r["start"], r["goal"], r["subgoals"], r["n"], r["t0"], r["sensed"]),
+            rows, (), devices=devices, device_batch=device_batch)
         valid = np.asarray(tr.valid).astype(bool)
         for i, sc in enumerate(scenarios):
             if done[i]:

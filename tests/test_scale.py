@@ -92,6 +92,46 @@ def test_ghho_dwa_sharded_equals_single_device(tmp_path):
     assert out == {"1": True, "4": True, "3": True, "shape": [5, 15], "moved": True}
 
 
+@pytest.mark.slow  # ~25 s on the 2-core machine: one DWA compile per device count
+def test_replan_sharded_equals_single_device(tmp_path):
+    # ghho-dwa-replan: every chunk's DWA batch goes through sharded_call; 3 episodes (padded to 4
+    # on 4 devices), 3 s chunks, each episode replans once (the unknown block closes the gap)
+    out = run_py("""
+        import ghho_jax.replan as replan
+        from ghho_jax.fusion import navigate_batch
+        from ghho_jax.maps import GridMap
+        from ghho_jax.planners import common
+        from ghho_jax.scenarios import Scenario
+
+        occ = np.zeros((12, 16), bool)
+        occ[0:8, 7:9] = True                               # known wall with a gap at the top
+        gm = GridMap(occ, resolution=0.5, name="gap")
+        scs = [Scenario("gap", gm, s, (14, 1), np.array([[7, 8, 9, 10]]), np.zeros((0, 7)), "qbot2e", None,
+                        "unknown block in the gap") for s in [(1, 1), (2, 5), (1, 10)]]
+        orig = replan.run_replanning
+        runs, raw = {}, {}
+        for n in (1, 4):
+            # devices forced here: navigate_batch does not forward its own `devices` to replan yet
+            def wrapped(*a, n=n, **kw):
+                kw.update(devices=n, chunk_s=3.0)
+                raw[n] = orig(*a, **kw)
+                return raw[n]
+            replan.run_replanning = wrapped
+            runs[n] = navigate_batch(scs, "ghho-dwa-replan", [0, 1, 2], global_algo="astar", max_steps=300,
+                                     dwa_overrides={"nav_fixes": False}, devices=n)
+        base = runs[1]
+        res = {"4": all(np.array_equal(base.traces[k], runs[4].traces[k]) for k in base.traces)
+               and runs[4].episodes == base.episodes
+               and all(np.array_equal(raw[1][k], raw[4][k]) for k in raw[1])}
+        res["replans"] = raw[1]["replans"].tolist()
+        res["moved"] = bool(base.traces["valid"].any())
+        # the chunks really ran through the mesh: compiled for 1 and for 4 devices
+        res["meshes"] = sorted({len(k[-1]) for k in common._SHARDED if k[0][0] == "dwa-replan"})
+        print(json.dumps(res))
+    """, tmp_path)
+    assert out == {"4": True, "replans": [1, 1, 1], "moved": True, "meshes": [1, 4]}
+
+
 def test_bad_devices():
     from ghho_jax.errors import InputError
     from ghho_jax.planning import get_planner
@@ -105,3 +145,9 @@ def test_bad_devices():
             get_planner("aco")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"devices": bad})
     with pytest.raises(InputError, match="device_batch"):
         get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"device_batch": 0})
+    from ghho_jax.replan import run_replanning
+
+    for kw in ({"devices": 0}, {"devices": 10_000}, {"device_batch": 0}):
+        with pytest.raises(InputError, match=next(iter(kw))):   # before any chunk runs
+            run_replanning([], None, np.zeros((0, 5)), np.zeros((0, 2)), [], 10, seeds=[],
+                           global_config=None, **kw)
