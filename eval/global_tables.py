@@ -3,6 +3,7 @@ improvements, and the same table on the four MovingAI maps of tests/data.
 
     .venv/bin/python eval/global_tables.py            # full: 30 runs, 50 agents x 200 iterations
     .venv/bin/python eval/global_tables.py --quick    # smoke test
+    .venv/bin/python eval/global_tables.py --devices 4  # seeds sharded over 4 JAX devices
 
 Writes CSV + markdown tables, convergence curves and box plots (PNG) and ``run.json`` (config,
 seeds, package versions) under ``--out`` (default ``results/global``).
@@ -58,6 +59,8 @@ ABLATION = {
     "ghho+": ("ghho+", {}),
 }
 POPULATION_ALGOS = {"hho", "ghho", "ghho+", "ssa"}
+# planners whose seed batch is sharded over devices (config key "devices")
+from ghho_jax.cli import SHARDED_ALGOS  # noqa: E402
 FIELDS = ["map", "algo", "runs", "success", "len_min", "len_mean", "len_var", "n_min", "optimum",
           "gap_pct", "n_opt", "turns_min", "turns_mean", "time_min", "time_mean", "sc_mean", "raw_mean"]
 
@@ -107,11 +110,13 @@ def write_table(rows, path: pathlib.Path, title: str):
     return text
 
 
-def run_algo(table, name, spec, gm, start, goal, seeds, base_cfg):
+def run_algo(table, name, spec, gm, start, goal, seeds, base_cfg, devices=None):
     algo, over = spec
     if algo not in table:
         print(f"warning: planner {algo!r} is not registered; skipping {name}", file=sys.stderr)
         return None
+    if devices is not None and algo in SHARDED_ALGOS:
+        over = {**over, "devices": devices}   # kept by the defaults retry below too
     cfg = dict(base_cfg) if algo in POPULATION_ALGOS else {
         k: v for k, v in base_cfg.items() if k in ("iterations",)}
     if algo not in POPULATION_ALGOS and "population" in base_cfg:
@@ -173,7 +178,17 @@ def main(argv=None):
     ap.add_argument("--no-movingai", action="store_true")
     ap.add_argument("--no-ablation", action="store_true")
     ap.add_argument("--out", default=str(ROOT / "results" / "global"))
+    ap.add_argument("--devices", type=int, default=None, metavar="N",
+                    help="shard each planner's seed batch over the first N JAX devices (default: all)")
     args = ap.parse_args(argv)
+    if args.devices is not None:
+        from ghho_jax.batch import select_devices
+        from ghho_jax.errors import InputError
+
+        try:
+            select_devices(args.devices)
+        except InputError as err:
+            ap.error(f"--devices {args.devices}: {err.why}")
     if args.quick:
         args.runs, args.iterations, args.population = 3, 20, 12
         args.scen_lines, args.scen_runs = 2, 2
@@ -191,6 +206,7 @@ def main(argv=None):
     meta["jax"] = jax.__version__
     meta["numpy"] = np.__version__
     meta["devices"] = [str(d) for d in jax.devices()]
+    meta["devices_used"] = args.devices   # --devices (None: all of them)
     texts = []
     main_rows, abl_rows = [], []
     for map_name in args.maps:
@@ -205,7 +221,7 @@ def main(argv=None):
         for name, spec in specs.items():
             t0 = time.perf_counter()
             res = run_algo(table, name, spec, gm, start, goal, seeds,
-                           pop_cfg if spec[0] in POPULATION_ALGOS else base_cfg)
+                           pop_cfg if spec[0] in POPULATION_ALGOS else base_cfg, args.devices)
             if res is None:
                 continue
             by_algo[name] = res
@@ -247,7 +263,7 @@ def main(argv=None):
                        "waypoints": int(min(40, max(6, math.ceil(max(gm.shape) / 4))))}
                 for a in args.scen_algos:
                     res = run_algo(table, a, (a, {}), gm, e.start, e.goal,
-                                   list(range(args.scen_runs)), cfg)
+                                   list(range(args.scen_runs)), cfg, args.devices)
                     if res is None:
                         continue
                     per_algo[a] += res

@@ -3,6 +3,10 @@
     .venv/bin/python eval/physics_tables.py                   # default set (see below)
     .venv/bin/python eval/physics_tables.py --quick           # unknown-1 + lab, dwa only
     .venv/bin/python eval/physics_tables.py --profiles paper,qbot2e --ghho-seeds 0,1,2
+    .venv/bin/python eval/physics_tables.py --devices 1   # JAX batches on the first device only
+
+``--devices N`` shards the kinematic episode batch and the global planner's seeds (GHHO) over the
+first N JAX devices (default: all); the MuJoCo physics episodes run on the host and ignore it.
 
 For every (scenario, robot profile, planner, global planner) the same episodes run twice: with
 the kinematic model (``backend="kinematic"``, Eqs. (14)-(16)) and in physics (``backend=
@@ -48,6 +52,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ghho_jax.cli import SHARDED_ALGOS  # noqa: E402
 from ghho_jax.fusion import dwa_config, navigate  # noqa: E402
 from ghho_jax.fusion_physics import navigate_physics  # noqa: E402
 from ghho_jax.scenarios import get_scenario  # noqa: E402
@@ -102,6 +107,16 @@ def configurations(args) -> list[dict]:
                 out.append(dict(scenario=name, profile=profile, planner=planner,
                                 global_algo=algo, seeds=list(seeds)))
     return out
+
+
+def device_kwargs(c: dict, devices: int | None) -> tuple[dict, dict]:
+    """(``navigate`` kwargs for the kinematic run, ``global_config``) for ``--devices``: the
+    episode batch and the seeds of a sharded global planner (GHHO; not the host-side anyangle)."""
+    if devices is None:
+        return {}, {}
+    algo = c["global_algo"] or "ghho"
+    gcfg = {"devices": devices} if c["planner"] != "dwa" and algo in SHARDED_ALGOS else {}
+    return {"devices": devices}, gcfg
 
 
 def versions() -> dict:
@@ -187,7 +202,18 @@ def main(argv=None) -> int:
     p.add_argument("--ghho-seeds", default="0,1,2")
     p.add_argument("--max-steps", type=int, default=None, help="default: fusion.default_max_steps")
     p.add_argument("--quick", action="store_true", help="unknown-1 + lab, dwa only")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="shard the kinematic episodes and GHHO's seeds over the first N JAX devices "
+                   "(default: all)")
     args = p.parse_args(argv)
+    if args.devices is not None:
+        from ghho_jax.batch import select_devices
+        from ghho_jax.errors import InputError
+
+        try:
+            select_devices(args.devices)
+        except InputError as err:
+            p.error(f"--devices {args.devices}: {err.why}")
     if args.quick:
         args.scenarios, args.planners, args.profiles = "unknown-1,lab", "dwa", "qbot2e"
     args.scenarios = [s for s in args.scenarios.split(",") if s]
@@ -199,6 +225,7 @@ def main(argv=None) -> int:
     configs = configurations(args)
     meta = {"argv": sys.argv[1:], "configs": configs, "versions": versions(),
             "backends": ["kinematic", "native"], "max_steps": args.max_steps, "dwa_configs": {},
+            "devices_used": args.devices,
             "timings": [], "errors": [], "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     episodes, summaries = [], []
     for c in configs:
@@ -209,15 +236,18 @@ def main(argv=None) -> int:
         meta["dwa_configs"][cfg_key] = dataclasses.asdict(dwa_config(sc, c["planner"]))
         key = dict(scenario=c["scenario"], profile=c["profile"], planner=c["planner"],
                    **{"global": c["global_algo"] or "-"})
+        nav_dev, gcfg = device_kwargs(c, args.devices)
         for backend in ("kinematic", "native"):
             t0 = time.perf_counter()
             try:
                 if backend == "kinematic":
                     res = navigate(sc, c["planner"], c["seeds"], backend=backend,
-                                   max_steps=args.max_steps, global_algo=c["global_algo"])
+                                   max_steps=args.max_steps, global_algo=c["global_algo"],
+                                   global_config=gcfg or None, **nav_dev)
                 else:  # directly: fusion.navigate does not forward global_algo to physics
                     res = navigate_physics(sc, c["planner"], c["seeds"], backend=backend,
-                                           max_steps=args.max_steps, global_algo=c["global_algo"])
+                                           max_steps=args.max_steps, global_algo=c["global_algo"],
+                                           global_config=gcfg or None)
             except Exception as exc:  # recorded and reported, never hidden
                 meta["errors"].append({"config": dict(key, backend=backend),
                                        "error": f"{type(exc).__name__}: {exc}",

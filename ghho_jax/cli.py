@@ -240,19 +240,33 @@ EVAL_SCRIPTS = {"global": "global_tables.py", "navigation": "navigation_tables.p
 
 def cmd_eval(args: argparse.Namespace) -> int:
     """Run the evaluation scripts in ``eval/`` (they write CSV, markdown, PNG and run.json under
-    ``results/``)."""
+    ``results/``). ``--devices N`` is checked here and passed on as the scripts' own ``--devices N``
+    (their batched planner seeds and kinematic episodes go over the first N JAX devices)."""
     import runpy
     from pathlib import Path
 
     from tqdm.auto import tqdm
 
+    devices = None
+    if args.devices is not None:
+        try:
+            devices = _check_devices(args.devices)
+        except InputError as err:
+            raise InputError("--devices", args.devices, err.why) from None
     root = Path(__file__).resolve().parents[1] / "eval"
     names = list(EVAL_SCRIPTS) if args.what == "all" else [args.what]
-    for name in tqdm(names, desc="eval", unit="table set", disable=len(names) == 1):
+    scripts = {}
+    for name in names:  # every script checked before the first (long) one starts
         script = root / EVAL_SCRIPTS[name]
         if not script.exists():
             raise InputError("eval", name, f"script {script} not found (eval/ ships with the source tree)")
-        argv = [str(script)] + (["--quick"] if args.quick else [])
+        if devices is not None and '"--devices"' not in script.read_text():
+            raise InputError("--devices", devices, f"eval/{script.name} does not take --devices yet")
+        scripts[name] = script
+    for name in tqdm(names, desc="eval", unit="table set", disable=len(names) == 1):
+        script = scripts[name]
+        argv = ([str(script)] + (["--quick"] if args.quick else [])
+                + (["--devices", str(devices)] if devices is not None else []))
         old_argv = sys.argv
         try:
             sys.argv = argv
@@ -324,10 +338,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="regenerate the paper's tables and figures into results/",
                        epilog="examples:\n  ghho-dwa eval global\n  ghho-dwa eval navigation --quick\n"
-                              "  ghho-dwa eval all",
+                              "  ghho-dwa eval global --devices 4\n  ghho-dwa eval all",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", nargs="?", default="all", choices=["global", "navigation", "physics", "all"])
     p.add_argument("--quick", action="store_true", help="smoke-test sizes")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="shard the scripts' batched planner seeds and kinematic episodes over the "
+                   "first N JAX devices (default: all)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("demo", help="the main job on the built-in default scenario",

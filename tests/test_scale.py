@@ -1,5 +1,6 @@
-"""Scale-out through one entry point: planners and DWA episodes sharded over 4 forced host devices
-give exactly the single-device results (``ghho_jax.planners.common.sharded_call``)."""
+"""Scale-out through one entry point: planners and DWA episodes (plain and replanning) sharded over 4
+forced host devices give exactly the single-device results (``ghho_jax.planners.common.sharded_call``);
+``ghho-dwa eval --devices N`` reaches the evaluation scripts and their planner calls."""
 from __future__ import annotations
 
 import json
@@ -151,3 +152,92 @@ def test_bad_devices():
         with pytest.raises(InputError, match=next(iter(kw))):   # before any chunk runs
             run_replanning([], None, np.zeros((0, 5)), np.zeros((0, 2)), [], 10, seeds=[],
                            global_config=None, **kw)
+
+
+# --------------------------------------------------------------------------- ghho-dwa eval --devices
+def _load_script(name: str) -> dict:
+    import runpy
+
+    return runpy.run_path(str(ROOT / "eval" / name))   # not as __main__: only its functions
+
+
+def _one_line_error(code, err, *needles):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), (code, err)
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+def test_eval_devices_flag_reaches_the_scripts(capsys, monkeypatch):
+    import runpy
+
+    from ghho_jax.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "global", "--devices", "1", "--help"])
+    assert exc.value.code == 0 and "--devices N" in capsys.readouterr().out
+    seen = []
+    monkeypatch.setattr(runpy, "run_path", lambda path, run_name=None: seen.append(list(sys.argv)))
+    for what in ("global", "physics"):
+        assert main(["eval", what, "--quick", "--devices", "1"]) == 0
+    assert [Path(a[0]).name for a in seen] == ["global_tables.py", "physics_tables.py"]
+    assert all(a[1:] == ["--quick", "--devices", "1"] for a in seen)
+    seen.clear()
+    assert main(["eval", "global"]) == 0 and seen[0][1:] == []      # no flag: the scripts' default
+    # navigation_tables.py is edited elsewhere: until it takes --devices, `eval` refuses up front
+    # (one line, before any script runs) instead of failing inside the script
+    seen.clear()
+    capsys.readouterr()
+    code = main(["eval", "all", "--devices", "1"])
+    if '"--devices"' in (ROOT / "eval" / "navigation_tables.py").read_text():
+        assert code == 0 and [a[-2:] for a in seen] == [["--devices", "1"]] * 3
+    else:
+        _one_line_error(code, capsys.readouterr().err, "--devices", "navigation_tables.py")
+        assert seen == []
+
+
+def test_eval_bad_devices_is_one_line_error(capsys):
+    from ghho_jax.cli import main
+
+    for bad in ("0", "-1", "10000"):
+        code = main(["eval", "global", "--devices", bad])
+        _one_line_error(code, capsys.readouterr().err, "--devices", bad)
+    with pytest.raises(SystemExit) as exc:           # not an integer: argparse, still one line
+        main(["eval", "global", "--devices", "two"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error:") and "--devices" in err
+
+
+def test_eval_scripts_pass_devices_to_the_planners(capsys):
+    g = _load_script("global_tables.py")
+    calls = []
+
+    def fake(gm, start, goal, seeds, config):
+        calls.append(dict(config))
+        return []
+
+    table = {"ghho": fake, "aco": fake, "astar": fake}
+    for algo in table:
+        g["run_algo"](table, algo, (algo, {}), None, (0, 0), (1, 1), [0], {"iterations": 3}, 2)
+    g["run_algo"](table, "ghho", ("ghho", {}), None, (0, 0), (1, 1), [0], {"iterations": 3})
+    assert [c.get("devices") for c in calls] == [2, 2, None, None]   # astar runs on the host
+    # a real (tiny) GHHO batch through run_algo: the key reaches the planner and is honoured
+    from ghho_jax.maps import builtin_scenario
+    from ghho_jax.planning import planners
+
+    sc = builtin_scenario("paper-20")
+    (res,) = g["run_algo"](planners(), "ghho", ("ghho", {}), sc.grid_map, sc.start, sc.goal, [0],
+                           {"population": 4, "iterations": 2}, 1)
+    assert res.extra["devices"] == 1
+    for script in ("global_tables.py", "physics_tables.py"):
+        with pytest.raises(SystemExit) as exc:
+            _load_script(script)["main"](["--devices", "0"])
+        assert exc.value.code == 2 and "--devices 0" in capsys.readouterr().err
+    kw = _load_script("physics_tables.py")["device_kwargs"]
+    ghho = {"planner": "ghho-dwa", "global_algo": "ghho"}
+    assert kw(ghho, None) == ({}, {})
+    assert kw(ghho, 3) == ({"devices": 3}, {"devices": 3})
+    assert kw({"planner": "ghho-dwa", "global_algo": "anyangle"}, 3) == ({"devices": 3}, {})
+    assert kw({"planner": "dwa", "global_algo": None}, 3) == ({"devices": 3}, {})
