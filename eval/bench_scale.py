@@ -1,10 +1,14 @@
 """Scale-out throughput: runs/s against batch size (and device count), through the one entry point
 (``ghho_jax.planners.common.sharded_call``, the mesh/``shard_map`` machinery of ``ghho_jax.batch``).
 
-One-GPU run (launched once, under a 10-minute limit; everything it measures lands in the JSON,
-which is rewritten after every point, so a run cut short still leaves what it finished):
+One-GPU run (launched once, under a 10-minute limit), from the repository root, with a Python
+whose JAX sees the GPU (on the project's device machine that is plain ``python3``, JAX with CUDA,
+no ``.venv`` there; ``$OUT`` is the folder that comes back):
 
-    timeout 600 .venv/bin/python eval/bench_scale.py --max-seconds 480 --json results/bench_scale_gpu.json
+    PYTHONUNBUFFERED=1 timeout 590 python3 eval/bench_scale.py --max-seconds 480 --json $OUT/bench_scale_gpu.json
+
+(about 480 s of sweeps + JAX start-up + the last point; the JSON is rewritten after every point,
+so a run cut short still leaves what it finished). Elsewhere:
 
     .venv/bin/python eval/bench_scale.py --quick                      # CPU smoke run (~1 min: compiles)
     .venv/bin/python eval/bench_scale.py --devices 1,2,4,8 --json results/bench_scale.json
