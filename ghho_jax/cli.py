@@ -207,11 +207,16 @@ def cmd_navigate(args: argparse.Namespace) -> int:
                       "devices": devices},
            "versions": package_versions()}
     if args.record:
-        from ghho_jax.record import record_batch
-
         from ghho_jax.fusion import episode_logs
+        from ghho_jax.record import record_batch
+        from ghho_jax.replay import POINT_BUDGET
 
-        logs = [log for r in results for log in episode_logs(r)]
+        # dwa / ghho-dwa episodes: the DWA replayed at every recorded state (candidates, chosen
+        # rollout, sector, cost terms); the candidate budget is shared by the episodes
+        n_ep = sum(len(r.episodes) for r in results)
+        budget = max(POINT_BUDGET // max(n_ep, 1), 50_000)
+        logs = [log for r in results for log in episode_logs(
+            r, candidates=True, candidate_budget=budget, dwa_overrides=dwa_overrides)]
         record_batch(logs, args.record)
         out["recording"] = str(args.record)
     if args.json:

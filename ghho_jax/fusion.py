@@ -428,15 +428,21 @@ def summarise(rows: list[dict[str, Any]], optimum: float | None = None) -> dict[
     return out
 
 
-def episode_logs(result: NavResult) -> list[Any]:
+def episode_logs(result: NavResult, *, candidates: bool = False, every: int | None = None,
+                 candidate_budget: int | None = None,
+                 dwa_overrides: dict[str, Any] | None = None) -> list[Any]:
     """One :class:`ghho_jax.record.EpisodeLog` per episode that moved (for recordings and
-    figures)."""
+    figures). ``candidates``: also replay the DWA at every recorded state
+    (:func:`ghho_jax.replay.with_candidates`: candidates, chosen rollout, sector, cost terms;
+    planners dwa and ghho-dwa), keeping candidates at every ``every``-th step (None: thinned to
+    ``candidate_budget`` rollout points per episode, default ``replay.POINT_BUDGET``);
+    ``dwa_overrides``: those the run used."""
     import types
 
     from ghho_jax.record import episode_log_from_traces
 
     scenarios = result.scenarios or [result.scenario] * len(result.episodes)
-    config = dwa_config(result.scenario, result.planner)
+    config = dwa_config(result.scenario, result.planner, dwa_overrides)
     traces = types.SimpleNamespace(**result.traces)
     logs = []
     worlds: dict[int, Any] = {}
@@ -449,8 +455,14 @@ def episode_logs(result: NavResult) -> list[Any]:
             worlds[id(sc)] = world_for(sc)
         one = types.SimpleNamespace(**{k: np.asarray(v)[i] for k, v in vars(traces).items()})
         path = result.global_paths[i]
-        logs.append(episode_log_from_traces(
+        log = episode_log_from_traces(
             gm, one, world=worlds[id(sc)], global_path_m=gm.to_world(path) if path is not None else None,
             key_points_m=result.key_points[i], goal_m=gm.to_world(np.asarray(sc.goal, float) + 0.5),
-            robot_radius=config.radius, name=f"{sc.name}/{result.planner}/seed{row['seed']}", metrics=row))
+            robot_radius=config.radius, name=f"{sc.name}/{result.planner}/seed{row['seed']}", metrics=row)
+        if candidates:
+            from ghho_jax.replay import with_candidates
+
+            log = with_candidates(log, result, i, config=dwa_config(sc, result.planner, dwa_overrides),
+                                  every=every, budget=candidate_budget)
+        logs.append(log)
     return logs

@@ -222,3 +222,158 @@ def test_episode_log_from_traces():
     assert "reached" in log.metrics and log.robot_radius == 0.2
     with pytest.raises(InputError, match="index"):
         episode_log_from_traces(gm, tr)
+
+
+# --------------------------------------------------------------------------- replayed DWA decisions
+def small_scenario():
+    """6 m x 4 m, 0.25 m cells, QBot 2e: a known block, an unknown box behind it, a moving disc
+    crossing near the goal (the scenario of tests/test_fusion_physics.py)."""
+    from ghho_jax.scenarios import Scenario
+
+    occ = np.zeros((16, 24), bool)
+    occ[5:11, 11:13] = True
+    gm = GridMap(occ, 0.25)
+    unknown = np.array([[16, 7, 18, 9]])
+    moving = np.array([[19.0, 2.0, 19.0, 14.0, 0.2, 0.15, 0.0]])
+    return Scenario("small", gm, (2, 8), (21, 8), unknown, moving, "qbot2e")
+
+
+REPLAY_STEPS = 150
+
+
+@pytest.fixture(scope="module")
+def kinematic_run():
+    """A real kinematic ghho-dwa episode (any-angle key points as subgoals, for speed), run once
+    by ``dwa.run_episodes`` -- the episode function ``navigate`` runs -- so that the full
+    ``Traces`` (with ``target``) are at hand; returns ``(NavResult, Traces)``."""
+    from ghho_jax import fusion
+    from ghho_jax.dwa import run_episodes
+
+    sc = small_scenario()
+    cfg = fusion.dwa_config(sc, "ghho-dwa")
+    plan = fusion.global_plans(sc, "anyangle", [0], None)[0]
+    kp = fusion.subgoals_from_path(sc.grid_map, plan.path)
+    start = fusion._start_pose(sc, kp[0])
+    goal = sc.grid_map.to_world(np.asarray(sc.goal, float) + 0.5)
+    sub, n_sub = fusion._pad_subgoals([kp])
+    res, tr = run_episodes(cfg, fusion.world_for(sc), start[None], goal[None], sub, n_sub,
+                           REPLAY_STEPS)
+    traces = {k: np.asarray(getattr(tr, k)) for k in ("t", "x", "y", "theta", "v", "w",
+                                                     "clearance", "valid")}
+    row = {"seed": 0, "reached": bool(res.reached[0]), "steps": int(res.steps[0])}
+    nav = fusion.NavResult(sc, "ghho-dwa", "kinematic", [row], [plan.path], [kp], traces,
+                           scenarios=[sc])
+    return nav, tr
+
+
+def test_replay_matches_the_kinematic_episode(kinematic_run):
+    """The replayed choice at recorded state i is the (v, w) recorded at step i + 1 (>= 95 %;
+    measured: 100 %), and the replayed targets are the episode's Traces.target."""
+    from ghho_jax import fusion, replay
+
+    res, tr = kinematic_run
+    rep, valid = replay.replay_result(res, 0, every=1)
+    n = int(valid.sum())
+    assert n > 50 and len(rep.v) == n
+    agree = replay.agreement(rep, res.traces["v"][0][valid], res.traces["w"][0][valid])
+    assert agree >= 0.95, agree
+    # decision at row i aims at the target of step i + 1
+    np.testing.assert_array_equal(rep.target[:-1], np.asarray(tr.target[0])[valid][1:])
+    assert rep.target.max() > 0                      # it did switch subgoals
+    assert rep.sensed[-1].any()                      # and sensed the unknown box
+    # shapes: candidates from the pose, chosen rollout, sector of the chosen sample
+    cfg = fusion.dwa_config(res.scenario, "ghho-dwa")
+    nv, nw = cfg.samples
+    assert rep.candidates.shape == (n, nv * nw, cfg.n_steps + 1, 2)
+    np.testing.assert_allclose(rep.candidates[:, :, 0],
+                               np.repeat(rep.trajectory[:, None, 0, :2], nv * nw, 1), atol=1e-6)
+    assert rep.trajectory.shape == (n, cfg.n_steps + 1, 3)
+    assert rep.sector.shape == (n, 3)
+    assert np.all(rep.sector[:, 2] >= cfg.sector_min_half_angle - 1e-6)
+    np.testing.assert_allclose(rep.sector[:, 1], rep.trajectory[:, -1, 2], atol=1e-6)
+    assert set(rep.terms) == {"heading", "clearance", "velocity", "sector", "attraction"}
+
+
+def test_replay_thinning_and_every(kinematic_run, tmp_path):
+    from ghho_jax import fusion, replay
+
+    res, _ = kinematic_run
+    rep, valid = replay.replay_result(res, 0, every=4, max_candidates=40)
+    full, _ = replay.replay_result(res, 0, every=1)          # compiled by the test above
+    n = int(valid.sum())
+    assert len(rep.v) == n and list(rep.candidate_rows) == list(range(0, n, 4))
+    assert rep.candidates.shape[:2] == (len(range(0, n, 4)), len(rep.candidate_index))
+    assert len(rep.candidate_index) <= 40
+    np.testing.assert_allclose(rep.v, full.v)
+    np.testing.assert_allclose(rep.candidates[1], full.candidates[4][rep.candidate_index],
+                               atol=1e-6)
+    # rows without candidates draw none; chosen and sector at every row
+    log = replay.attach(fusion.episode_logs(res)[0], rep)
+    path = record_episode(log, tmp_path / "thin.rrd")
+    counts = {}
+    for chunk in rr.chunk.RrdReader(str(path)).stream():
+        if chunk.entity_path in ("/world/dwa/candidates", "/world/dwa/chosen") \
+                and not chunk.is_static:
+            col = chunk.to_record_batch().column("LineStrips2D:strips").to_pylist()
+            counts.setdefault(chunk.entity_path, []).extend(len(s or []) for s in col)
+    per = len(rep.candidate_index)
+    assert counts["/world/dwa/candidates"] == [per if i % 4 == 0 else 0 for i in range(n)]
+    assert counts["/world/dwa/chosen"] == [1] * n
+    # the grid thinning keeps the corners; the budget rule
+    assert replay.thinned_index((11, 21), None).tolist() == list(range(231))
+    idx = replay.thinned_index((11, 21), 56)
+    assert len(idx) <= 56 and {0, 20, 210, 230} <= set(idx.tolist())
+    cfg = type("C", (), {"n_samples": 231, "n_steps": 20})()
+    assert replay.auto_thinning(cfg, 100) == (1, None)
+    every, most = replay.auto_thinning(cfg, 5000)
+    assert every > 1 and most == 28
+    assert (5000 / every) * most * 21 <= replay.POINT_BUDGET * 1.01
+    assert replay.auto_thinning(cfg, 1000) == (1, 1_000_000 // (1000 * 21))
+    # bad inputs
+    sc = res.scenario
+    dcfg, world = fusion.dwa_config(sc, "ghho-dwa"), fusion.world_for(sc)
+    for bad, field in ((dict(rule="x"), "rule"), (dict(sector="x"), "sector"),
+                       (dict(every=0), "every")):
+        with pytest.raises(InputError) as err:
+            replay.replay_states(dcfg, world, np.zeros(5), np.zeros((2, 5)), np.zeros(2),
+                                 np.zeros(2), **bad)
+        assert err.value.field == field
+    with pytest.raises(InputError, match="states"):
+        replay.replay_states(dcfg, world, np.zeros(5), np.zeros((2, 4)), np.zeros(2), np.zeros(2))
+    with pytest.raises(InputError, match="config"):
+        replay.replay_states(None, world, np.zeros(5), np.zeros((2, 5)), np.zeros(2), np.zeros(2))
+
+
+def test_recording_carries_candidates(kinematic_run, tmp_path):
+    """episode_logs(candidates=True) -> .rrd with candidates, chosen and sector at every step."""
+    from ghho_jax.fusion import episode_logs
+
+    res, _ = kinematic_run
+    log = episode_logs(res, candidates=True)[0]      # within budget: every step, all samples
+    n = log.n_steps
+    assert log.candidates.shape[:2] == (n, 231) and log.chosen_traj.shape[0] == n
+    path = record_episode(log, tmp_path / "cand.rrd")
+    summary = read_summary(path)
+    for ent in ("/world/dwa/candidates", "/world/dwa/chosen", "/world/dwa/sector",
+                "/plots/cost/heading", "/plots/cost/sector", "/plots/cost/score", "/plots/v"):
+        assert summary[ent]["step"] == n, ent
+        assert summary[ent]["sim_time"] == n, ent
+    plain = episode_logs(res)[0]
+    assert plain.candidates is None and plain.sector is None and not plain.cost_terms
+
+
+def test_cli_navigate_record_has_candidates(tmp_path):
+    from ghho_jax.cli import main
+
+    out = tmp_path / "nav.rrd"
+    rc = main(["navigate", "--scenario", "dynamic-1", "--planner", "dwa", "--max-steps", "40",
+               "--record", str(out), "--json"])
+    assert rc == 0
+    summary = read_summary(out)
+    steps = summary["/episodes/0/plots/v"]["step"]
+    assert steps == 40
+    for ent in ("candidates", "chosen"):
+        assert summary[f"/episodes/0/world/dwa/{ent}"]["step"] == steps, ent
+    assert "/episodes/0/world/dwa/sector" not in summary          # traditional DWA: no sector
+    assert summary["/episodes/0/plots/cost/heading"]["step"] == steps
+    assert "/episodes/0/plots/cost/sector" not in summary
