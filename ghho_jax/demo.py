@@ -60,6 +60,7 @@ def prepare_out_dir(out_dir: str | os.PathLike) -> Path:
 def write_json_atomic(path: Path, payload: Any) -> None:
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o644)                  # mkstemp makes it 0600; a results file is public
         with os.fdopen(fd, "w") as fh:
             json.dump(payload, fh, indent=2, default=float)
         os.replace(tmp, path)
