@@ -120,6 +120,48 @@ def global_plans(scenario: Scenario, algo: str, seeds: Sequence[int], config: di
                              config=dict(config or {}))
 
 
+_PLAN_CACHE: dict[Any, Any] = {}
+
+
+def plan_scenarios(scenarios: Sequence[Scenario], algo: str, seeds: Sequence[int],
+                   config: dict[str, Any] | None) -> list[Any]:
+    """The global plan of every (scenario, seed) pair, as few batched planner calls: one per
+    distinct scenario (its seeds batched), or -- for many scenarios of one map with a planner
+    that has a many-problems form (``hho``, ``ghho``) -- one per static problem shape over all
+    (start, goal, seed) triples. Results are memoised on (map, start, goal, algo, seed, config),
+    so planners that share a global planner (``ghho``, ``ghho-dwa``, ``ghho-dwa-replan``) plan
+    each scenario once per process."""
+    from ghho_jax.planning import get_planner_many
+
+    import json as _json
+
+    cfg_key = _json.dumps(dict(config or {}), sort_keys=True, default=str)
+
+    def key(sc, seed):
+        return (hash(sc.grid_map), sc.grid_map.shape, tuple(sc.start), tuple(sc.goal), algo, seed, cfg_key)
+
+    todo = [i for i, (sc, sd) in enumerate(zip(scenarios, seeds)) if key(sc, sd) not in _PLAN_CACHE]
+    if todo:
+        groups: dict[int, list[int]] = {}
+        for i in todo:
+            groups.setdefault(id(scenarios[i]), []).append(i)
+        many = get_planner_many(algo)
+        grid = scenarios[todo[0]].grid_map
+        if len(groups) > 1 and many is not None and all(scenarios[i].grid_map is grid for i in todo):
+            got = many(grid, [scenarios[i].start for i in todo], [scenarios[i].goal for i in todo],
+                       seeds=[seeds[i] for i in todo], config=dict(config or {}))
+            batches = [(todo, got)]
+        else:
+            batches = [(idx, global_plans(scenarios[idx[0]], algo, [seeds[i] for i in idx], config))
+                       for idx in groups.values()]
+        if len(_PLAN_CACHE) > 100_000:
+            _PLAN_CACHE.clear()
+        for idx, got in batches:
+            for i, p in zip(idx, got):
+                _PLAN_CACHE[key(scenarios[i], seeds[i])] = p
+    return [_PLAN_CACHE[key(sc, sd)] for sc, sd in zip(scenarios, seeds)]
+
+
 def subgoals_from_path(grid_map, path_grid: np.ndarray) -> np.ndarray:
     """Key points of a global path in metres, without the start point (the last is the goal)."""
     from ghho_jax.metrics import key_points
@@ -339,17 +381,12 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     subgoal_list: list[np.ndarray | None] = [None] * n
     if planner != "dwa":
         algo = global_algo or ("hho" if planner == "hho" else "ghho")
-        groups: dict[int, list[int]] = {}
-        for i, sc in enumerate(scenarios):
-            groups.setdefault(id(sc), []).append(i)
-        for idx in groups.values():
-            got = global_plans(scenarios[idx[0]], algo, [seeds[i] for i in idx], global_config)
-            for i, p in zip(idx, got):
-                plans[i] = p
-                if p.success:
-                    subgoal_list[i] = subgoals_from_path(scenarios[i].grid_map, p.path)
-                else:
-                    reasons[i] = f"global planner failed: {p.reason}"
+        for i, p in enumerate(plan_scenarios(scenarios, algo, seeds, global_config)):
+            plans[i] = p
+            if p.success:
+                subgoal_list[i] = subgoals_from_path(scenarios[i].grid_map, p.path)
+            else:
+                reasons[i] = f"global planner failed: {p.reason}"
     shared = all(sc is first for sc in scenarios)
     if shared:
         world = world_for(first)

@@ -41,6 +41,24 @@ def register(name: str) -> Callable[[PlannerFn], PlannerFn]:
     return deco
 
 
+_MANY: dict[str, PlannerFn] = {}
+
+
+def register_many(name: str) -> Callable[[PlannerFn], PlannerFn]:
+    """Register the many-problems form ``plan_many(grid_map, starts, goals, *, seeds, config)`` of
+    planner ``name`` (one batched computation for many start/goal pairs of one map)."""
+    def deco(fn: PlannerFn) -> PlannerFn:
+        _MANY[name] = fn
+        return fn
+    return deco
+
+
+def get_planner_many(name: str) -> PlannerFn | None:
+    """The many-problems form of planner ``name``, or None when it has none."""
+    planners()
+    return _MANY.get(name)
+
+
 def planners() -> dict[str, PlannerFn]:
     """All registered global planners by name (importing their modules registers them)."""
     import ghho_jax.reference  # noqa: F401  (registers astar, anyangle)

@@ -124,3 +124,29 @@ def test_improved_preset_keeps_the_raw_result_and_is_never_longer():
 def planning_error():
     from ghho_jax.errors import InputError
     return InputError
+
+
+@pytest.mark.slow
+def test_plan_many_matches_single_problem_runs_and_reports_unreachable():
+    from ghho_jax.maps.gridmap import GridMap
+    from ghho_jax.planning import get_planner, get_planner_many
+
+    occ = np.zeros((16, 16), bool)
+    occ[4:12, 7] = True
+    occ[14, 0:3] = True
+    occ[15, 2] = True                      # cell (0, 15) is walled in: unreachable goal
+    occ[13, 0] = True
+    gm = GridMap(occ)
+    cfg = {"population": 10, "iterations": 20}
+    starts = [(1, 1), (2, 8), (14, 2), (1, 1)]
+    goals = [(14, 14), (13, 9), (3, 12), (0, 15)]
+    seeds = [0, 1, 2, 3]
+    many = get_planner_many("ghho")(gm, starts, goals, seeds=seeds, config=cfg)
+    assert [r.seed for r in many] == seeds
+    assert not many[3].success and "reachable" in many[3].reason
+    for s, g, sd, r in zip(starts[:3], goals[:3], seeds[:3], many[:3]):
+        one = get_planner("ghho")(gm, s, g, seeds=[sd], config=cfg)[0]
+        assert r.success == one.success
+        if r.success:
+            assert r.length == pytest.approx(one.length, rel=1e-5)
+            assert tuple(r.path[0]) == (s[0] + 0.5, s[1] + 0.5)

@@ -262,56 +262,131 @@ def solve(name: str, run_fn: Callable, params, grid_map, start, goal, seeds) -> 
         out, spec, prob_np, info, compile_s, run_s = run_batch(name, run_fn, params, grid_map,
                                                                start, goal, seeds)
     except enc.Unreachable as err:
-        return [PlanResult(algo=name, seed=s, success=False, path=np.zeros((0, 2)),
-                           length=math.inf, turns=0, time_s=0.0, reason=str(err))
-                for s in seeds]
+        return [_unreachable(name, s, err) for s in seeds]
+    corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
+    n_devices = _n_devices(params)
+    return [_result(name, params, grid_map, spec, prob_np, info, out, i, seed, compile_s,
+                    run_s / len(seeds), len(seeds), n_devices, corners)
+            for i, seed in enumerate(seeds)]
+
+
+def _unreachable(name: str, seed: int, err: Exception) -> PlanResult:
+    return PlanResult(algo=name, seed=seed, success=False, path=np.zeros((0, 2)),
+                      length=math.inf, turns=0, time_s=0.0, reason=str(err))
+
+
+def _n_devices(params) -> int:
     from ghho_jax.batch import select_devices
 
-    n_devices = len(select_devices(params_devices(params)["devices"]))
+    return len(select_devices(params_devices(params)["devices"]))
+
+
+def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int, seed: int,
+            compile_s: float, time_s: float, batch_size: int, n_devices: int, corners) -> PlanResult:
+    """Run ``i`` of a batch output as a checked :class:`PlanResult`."""
     res = grid_map.resolution
+    x = out.best_x[i].astype(np.float64)
+    _, nbad = enc.fitness(spec, prob_np, x, np)
+    path = enc.host_path(spec, prob_np, x)
+    extra: dict[str, Any] = {
+        "curve": out.curve[i].astype(float).tolist(),
+        "fitness": float(out.best_fit[i]),
+        "n_bad": int(nbad),
+        "encoding": spec.kind,
+        "dim": spec.dim,
+        "compile_s": compile_s,
+        "batch_s": time_s * batch_size,
+        "batch_size": batch_size,
+        "devices": n_devices,
+        "penalty": float(prob_np.penalty),
+        **{k: v for k, v in info.items() if k != "encoding"},
+    }
+    reason = None
+    ok = int(nbad) == 0 and bool(polyline_free(prob_np.index, path))
+    if not ok:
+        reason = ("no feasible path found" if int(nbad) > 0
+                  else "best path failed the float64 exact check")
+    if ok and params.refine:
+        t0 = time.perf_counter()
+        extra["raw"] = {"path": path.tolist(), "length": path_length(path, res),
+                        "turns": count_turns(path)}
+        path = refine_result(spec, prob_np, corners, path, out, i, params.refine_top)
+        extra["refine_s"] = time.perf_counter() - t0
+        time_s += extra["refine_s"]
+    if ok and params.shortcut:
+        sc = enc.shortcut(prob_np.index, path)
+        sc_ok = bool(polyline_free(prob_np.index, sc))
+        extra["shortcut"] = {"success": sc_ok, "path": sc.tolist(),
+                             "length": path_length(sc, res), "turns": count_turns(sc)}
+    return PlanResult(
+        algo=name, seed=seed, success=ok,
+        path=path if ok else np.zeros((0, 2)),
+        length=path_length(path, res) if ok else math.inf,
+        turns=count_turns(path) if ok else 0,
+        time_s=time_s, reason=reason, extra=extra)
+
+
+#: Problem fields that differ between the problems of one map (batched); the rest are shared.
+PER_PROBLEM = ("start", "goal", "lb", "ub", "base", "size", "penalty", "chain_lo", "chain_hi")
+
+
+def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, seeds) -> list[PlanResult]:
+    """Many planning problems on ONE map (run ``i``: ``starts[i] -> goals[i]`` with ``seeds[i]``)
+    as few batched computations: the problems are grouped by their static encoding
+    (:class:`~ghho_jax.planners.encoding.Spec`), and each group is one sharded call that vmaps
+    over (seed, problem arrays) with the map's index tables shared. A run depends only on its
+    seed, its problem and the vmap width (as in :func:`solve`); the values equal :func:`solve`'s
+    for the same problem and seed up to the last float bits (a different vmap structure).
+    Returns one :class:`PlanResult` per run, in order (unreachable goals: ``success=False``)."""
+    import jax
+
+    seeds = check_seeds(seeds)
+    starts, goals = list(starts), list(goals)
+    if not (len(starts) == len(goals) == len(seeds)):
+        raise InputError("starts", len(starts), f"need one start and one goal per seed ({len(seeds)})")
+    static = dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
+    results: list[PlanResult | None] = [None] * len(seeds)
+    groups: dict[Any, list[int]] = {}
+    built: dict[int, Any] = {}
+    for i, (s, g) in enumerate(zip(starts, goals)):
+        s, g = validate_start_goal(grid_map, s, g)
+        try:
+            built[i] = problem_for(grid_map, s, g, params)
+        except enc.Unreachable as err:
+            results[i] = _unreachable(name, seeds[i], err)
+            continue
+        spec, prob_np = built[i][0], built[i][1]
+        if spec.dim < 1:
+            raise InputError("D", spec.dim, "search dimension must be >= 1")
+        shapes = tuple(np.shape(getattr(prob_np, f)) for f in PER_PROBLEM)
+        groups.setdefault((spec, shapes), []).append(i)
     corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
-    results = []
-    for i, seed in enumerate(seeds):
-        x = out.best_x[i].astype(np.float64)
-        _, nbad = enc.fitness(spec, prob_np, x, np)
-        path = enc.host_path(spec, prob_np, x)
-        extra: dict[str, Any] = {
-            "curve": out.curve[i].astype(float).tolist(),
-            "fitness": float(out.best_fit[i]),
-            "n_bad": int(nbad),
-            "encoding": spec.kind,
-            "dim": spec.dim,
-            "compile_s": compile_s,
-            "batch_s": run_s,
-            "batch_size": len(seeds),
-            "devices": n_devices,
-            "penalty": float(prob_np.penalty),
-            **{k: v for k, v in info.items() if k != "encoding"},
-        }
-        reason = None
-        ok = int(nbad) == 0 and bool(polyline_free(prob_np.index, path))
-        if not ok:
-            reason = ("no feasible path found" if int(nbad) > 0
-                      else "best path failed the float64 exact check")
-        time_s = run_s / len(seeds)
-        if ok and params.refine:
-            t0 = time.perf_counter()
-            extra["raw"] = {"path": path.tolist(), "length": path_length(path, res),
-                            "turns": count_turns(path)}
-            path = refine_result(spec, prob_np, corners, path, out, i, params.refine_top)
-            extra["refine_s"] = time.perf_counter() - t0
-            time_s += extra["refine_s"]
-        if ok and params.shortcut:
-            sc = enc.shortcut(prob_np.index, path)
-            sc_ok = bool(polyline_free(prob_np.index, sc))
-            extra["shortcut"] = {"success": sc_ok, "path": sc.tolist(),
-                                 "length": path_length(sc, res), "turns": count_turns(sc)}
-        results.append(PlanResult(
-            algo=name, seed=seed, success=ok,
-            path=path if ok else np.zeros((0, 2)),
-            length=path_length(path, res) if ok else math.inf,
-            turns=count_turns(path) if ok else 0,
-            time_s=time_s, reason=reason, extra=extra))
+    n_devices = _n_devices(params)
+    for (spec, _), idx in groups.items():
+        probs_j = [built[i][2] for i in idx]
+        per = {f: np.stack([np.asarray(getattr(p, f)) for p in probs_j]) for f in PER_PROBLEM}
+        first = probs_j[0]
+        shared = (jax.tree.map(np.asarray, first.index), np.asarray(first.table))
+
+        def block(rows, common_args, spec=spec):
+            seed_rows, fields = rows
+            index, table = common_args
+            keys = jax.vmap(jax.random.key)(seed_rows)
+
+            def one(k, f):
+                prob = enc.Problem(index=index, table=table, **f)
+                return run_fn(static, spec, prob, k)
+
+            return jax.vmap(one)(keys, fields)
+
+        batched = (np.asarray([seeds[i] for i in idx], np.uint32), per)
+        out, compile_s, run_s = sharded_call((name, static, spec, "many"), block, batched, shared,
+                                             **params_devices(params))
+        out = RunOutput(*(np.asarray(a) for a in out))
+        for j, i in enumerate(idx):
+            spec_i, prob_np, _, info = built[i]
+            results[i] = _result(name, params, grid_map, spec_i, prob_np, info, out, j, seeds[i],
+                                 compile_s, run_s / len(idx), len(idx), n_devices, corners)
     return results
 
 

@@ -288,7 +288,10 @@ def build(grid_map, start, goal, *, encoding: str = "auto", round_rows: bool = T
         raise Unreachable("goal", goal, "is not reachable from the start (no coarse route)")
     length = float(np.hypot(*np.diff(route, axis=0).T).sum()) if len(route) > 1 else 0.0
     if waypoints is None:
-        units = int(np.clip(math.ceil(length / 4.0), 2, 40))
+        # one unit per ~4 cells of route, rounded up to a multiple of 4: problems of one map then
+        # share few static shapes (Spec), so a batch of random start/goal pairs compiles a few
+        # programs instead of one per route length (common.solve_many)
+        units = int(np.clip(4 * math.ceil(math.ceil(length / 4.0) / 4), 4, 40))
     else:
         units = int(waypoints)
         if units < 1:

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 
-from ghho_jax.planning import register
+from ghho_jax.planning import register, register_many
 
 TWO_PI = 2.0 * math.pi
 
@@ -118,6 +118,16 @@ def plan(grid_map, start, goal, *, seeds, config=None):
     on = {"chaotic_init": True, "segmented": True, "mutation": True}
     params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
     return hho.plan_with("ghho", params, grid_map, start, goal, seeds)
+
+
+@register_many("ghho")
+def plan_many(grid_map, starts, goals, *, seeds, config=None):
+    """GHHO for many problems of one map at once (run ``i``: ``starts[i] -> goals[i]``)."""
+    from ghho_jax.planners import common, hho
+
+    on = {"chaotic_init": True, "segmented": True, "mutation": True}
+    params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
+    return hho.plan_many_with("ghho", params, grid_map, starts, goals, seeds)
 
 
 @register("ghho+")

@@ -38,7 +38,7 @@ from typing import Any, NamedTuple
 from ghho_jax.errors import InputError, check_number
 from ghho_jax.planners import common, ghho
 from ghho_jax.planners import encoding as enc
-from ghho_jax.planning import register
+from ghho_jax.planning import register, register_many
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,6 +233,17 @@ def run(params: HHOParams, spec, prob, key) -> common.RunOutput:
 def plan_with(name: str, params: HHOParams, grid_map, start, goal, seeds):
     start, goal = common.validate_start_goal(grid_map, start, goal)
     return common.solve(name, run, params, grid_map, start, goal, seeds)
+
+
+def plan_many_with(name: str, params: HHOParams, grid_map, starts, goals, seeds):
+    """Many (start, goal, seed) runs on one map, batched (:func:`common.solve_many`)."""
+    return common.solve_many(name, run, params, grid_map, starts, goals, seeds)
+
+
+@register_many("hho")
+def plan_many(grid_map, starts, goals, *, seeds, config=None):
+    """``plan`` for many problems of one map at once (run ``i``: ``starts[i] -> goals[i]``)."""
+    return plan_many_with("hho", common.make_params(HHOParams, config), grid_map, starts, goals, seeds)
 
 
 @register("hho")
