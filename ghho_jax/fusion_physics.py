@@ -140,6 +140,11 @@ def _check_start(scenario: Scenario, config: Any, world: Any) -> np.ndarray:
     return xy
 
 
+#: Target rule of the physics controller (read by :mod:`ghho_jax.replay`): the same
+#: :func:`ghho_jax.dwa.episode.advance_subgoal` as the kinematic episodes.
+SUBGOAL_RULE = "episode"
+
+
 # --------------------------------------------------------------------------- controller (jitted)
 @functools.lru_cache(maxsize=16)
 def _control_fn(config: Any):
@@ -147,6 +152,7 @@ def _control_fn(config: Any):
     import jax
     import jax.numpy as jnp
 
+    from ghho_jax.dwa.episode import advance_subgoal
     from ghho_jax.dwa.planner import dwa_step
     from ghho_jax.dwa.world import sense
 
@@ -160,9 +166,10 @@ def _control_fn(config: Any):
         pose = pose.astype(jnp.float32)
         t = t.astype(jnp.float32)
         sensed = sense(world, pose, sensed, cfg.sensor_range, cfg.sensor_fov)
-        d = jnp.sqrt(jnp.sum((target(subs, n_sub, goal, k) - pose[:2]) ** 2))
-        switch = (k < n_sub) & (d < cfg.subgoal_radius)
-        k = k + switch.astype(jnp.int32)
+        # the kinematic episode's own switch rule (radius, or "visible" with the navigation fixes)
+        k_new = advance_subgoal(cfg, world, pose, sensed, subs, n_sub, goal, k)
+        switch = k_new != k
+        k = k_new
         tgt = target(subs, n_sub, goal, k)
         d = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
         best_d = jnp.where(switch, d, best_d)
