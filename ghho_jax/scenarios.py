@@ -4,15 +4,16 @@ planner does not know, and moving obstacles.
 Named scenarios
 ---------------
 * ``unknown-0``, ``unknown-1``, ``unknown-many``: Sec. 4.3.1 on ``paper-50``, start (0, 0) (the
-  paper's 1-based (1, 1)), goal (49, 49), with zero, one and three unknown boxes placed ON the known
-  shortest path (A*), at fixed fractions of its length (Figs. 13-15).
+  paper's 1-based (1, 1)), goal (49, 49), with zero, one and three unknown boxes placed ON the
+  global route of the default GHHO (``GHHO_ROUTE_PAPER50``), at fixed fractions of its length
+  (Figs. 13-15: the paper puts them on its own planner's path).
 * ``dynamic-1`` … ``dynamic-4``: Sec. 4.3.2 on ``paper-50``, with unknown static boxes and moving
-  discs that sweep back and forth across the known shortest path (Figs. 17-18):
+  discs that sweep back and forth across that route (Figs. 17-18):
   1: one unknown box and one moving disc; 2: one unknown box and two moving discs;
   3: a continuous unknown wall across the path and one moving disc ("avoiding continuous
   obstacles", Fig. 17c); 4: three unknown boxes and three moving discs.
-  Each disc is timed (its ``phase``) to be on the path when a robot moving at ``nominal_speed``
-  along the known path would arrive there, so the encounter really happens.
+  Each disc is timed (its ``phase``) to be on the route when a robot moving at ``nominal_speed``
+  along it would arrive there, so the encounter really happens.
 * ``lab``: Sec. 4.4, the indoor room with six boxes (all known: the robot scanned the room), with
   the ``qbot2e`` robot profile.
 
@@ -171,10 +172,20 @@ def _make(name, base, start, goal, boxes, moving, profile, description, seed=Non
 NOMINAL_SPEED = 1.0  # m/s, used only to time the moving discs of the named scenarios
 
 
+#: The route the named ``paper-50`` scenarios put their obstacles on (cell-centre coordinates):
+#: the key points of the default GHHO's global path for seed 0 (50 hawks x 200 iterations,
+#: column encoding; seeds 0-7 give the same corridor within 1-2 cells, checked by
+#: tests/test_scenarios). The paper places its unknown obstacles on its planner's own path
+#: (Figs. 14-15); boxes on the A* path, which GHHO's route does not follow, were never met.
+GHHO_ROUTE_PAPER50 = np.array([
+    [0.5, 0.5], [25.5, 0.5], [26.5, 1.5], [27.5, 1.5], [28.5, 0.5], [42.5, 0.5], [43.5, 23.5],
+    [46.5, 26.5], [47.5, 42.5], [48.5, 47.5], [49.5, 49.5]])
+
+
 def _paper50_named(name: str) -> Scenario:
     sc = builtin_scenario("paper-50")
     gm, start, goal = sc.grid_map, sc.start, sc.goal
-    path = _known_path(gm, start, goal)
+    path = GHHO_ROUTE_PAPER50
 
     def box(frac, size=(2, 2), shift=(0.0, 0.0)):
         p, _, _ = _point_at(path, frac)
@@ -191,9 +202,9 @@ def _paper50_named(name: str) -> Scenario:
 
     specs = {
         "unknown-0": ([], [], "no unknown obstacle (Fig. 13)"),
-        "unknown-1": ([box(0.5)], [], "one unknown 2x2 box on the known shortest path (Fig. 14)"),
+        "unknown-1": ([box(0.5)], [], "one unknown 2x2 box on the GHHO route (Fig. 14)"),
         "unknown-many": ([box(0.25), box(0.5, (1, 1)), box(0.75)], [],
-                         "three unknown boxes on the known shortest path (Fig. 15)"),
+                         "three unknown boxes on the GHHO route (Fig. 15)"),
         "dynamic-1": ([box(0.35)], [disc(0.65)], "one unknown box, one moving disc crossing the path"),
         "dynamic-2": ([box(0.5)], [disc(0.3), disc(0.75, speed=0.4)],
                       "one unknown box, two moving discs crossing the path"),

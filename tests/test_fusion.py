@@ -35,14 +35,20 @@ def test_named_scenarios_are_valid():
     assert len(get_scenario("unknown-many").unknown_boxes) == 3
     assert all(len(get_scenario(f"dynamic-{i}").moving) >= 1 for i in range(1, 5))
     assert get_scenario("lab").profile == "qbot2e"
-    # the unknown obstacles really lie on the known shortest path
-    from ghho_jax.reference import astar
+    # the unknown obstacles lie on the route the default GHHO really plans (seeds 0-4): each box
+    # of unknown-1 / unknown-many is within 1.5 cells of every one of those global paths
+    from ghho_jax.fusion import global_plans
 
-    sc = get_scenario("unknown-1")
-    path, _ = astar(sc.grid_map.occupancy, sc.start, sc.goal)
-    cells = {(int(x), int(y)) for x, y in np.floor(path)}
-    x0, y0, x1, y1 = sc.unknown_boxes[0]
-    assert any(x0 <= x < x1 and y0 <= y < y1 for x, y in cells)
+    plans = global_plans(get_scenario("unknown-0"), "ghho", list(range(5)), {})
+    assert all(p.success for p in plans)
+    for name in ("unknown-1", "unknown-many"):
+        for x0, y0, x1, y1 in get_scenario(name).unknown_boxes:
+            for p in plans:
+                dense = np.concatenate([a + np.linspace(0, 1, 50)[:, None] * (b - a)
+                                        for a, b in zip(p.path[:-1], p.path[1:])])
+                qx = np.maximum(np.maximum(x0 - dense[:, 0], dense[:, 0] - x1), 0)
+                qy = np.maximum(np.maximum(y0 - dense[:, 1], dense[:, 1] - y1), 0)
+                assert np.hypot(qx, qy).min() <= 1.5, (name, p.seed)
 
 
 def test_unknown_scenario_name():
