@@ -150,6 +150,15 @@ def episode(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: An
     obstacles are where they are at ``t0``; ``Traces.t`` is scenario time, ``time_to_goal`` and the
     stuck timer count from ``t0``); ``sensed0`` (U,) bool: unknown boxes already known at the start
     (default none; the boxes sensed from the start pose are added)."""
+    init = initial_state(config, world, start, goal, subgoals, n_subgoals, t0, sensed0)
+    step = step_fn(config, world, goal, subgoals, n_subgoals, max_steps)
+    final, traces = lax.scan(step, init, jnp.arange(max_steps, dtype=jnp.int32))
+    return finish(final, jnp.asarray(t0, jnp.float32)), traces
+
+
+def initial_state(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
+                  n_subgoals: Any, t0: Any = 0.0, sensed0: Any = None) -> EpisodeState:
+    """The :class:`EpisodeState` before the first step (see :func:`episode`)."""
     cfg = config
     start = jnp.asarray(start, jnp.float32)
     goal = jnp.asarray(goal, jnp.float32)
@@ -171,7 +180,20 @@ def episode(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: An
         min_clear=true_clearance(world, start[:2], t0), max_w=zero, max_dw=zero, sum_dth=zero,
         t_goal=jnp.full((), jnp.nan, f32))
 
-    def step(s: EpisodeState, _):
+    return init
+
+
+def step_fn(config: DWAConfig, world: World, goal: Any, subgoals: Any, n_subgoals: Any,
+            max_steps: int) -> Any:
+    """``step(state, idx) -> (state, Traces row)``: one control step of :func:`episode` (a
+    ``lax.scan`` body over the step index ``idx``; steps at ``idx >= max_steps`` or after the
+    episode ended leave the state unchanged and are marked invalid)."""
+    cfg = config
+    goal = jnp.asarray(goal, jnp.float32)
+    subgoals = jnp.asarray(subgoals, jnp.float32)
+    n_sub = jnp.asarray(n_subgoals, jnp.int32)
+
+    def step(s: EpisodeState, idx: Any):
         pose = s.robot[:3]
         sensed = sense(world, pose, s.sensed, cfg.sensor_range, cfg.sensor_fov)
         k = advance_subgoal(cfg, world, pose, sensed, subgoals, n_sub, goal, s.k)
@@ -208,7 +230,7 @@ def episode(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: An
             max_dw=jnp.maximum(s.max_dw, jnp.abs(w - s.robot[4])),
             sum_dth=s.sum_dth + jnp.abs(w) * cfg.dt,
             t_goal=jnp.where(reached, t1, s.t_goal))
-        active = ~s.done
+        active = ~s.done & (idx < max_steps)
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, s)
         tr = Traces(x=out.robot[0], y=out.robot[1], theta=out.robot[2], v=out.robot[3],
                     w=out.robot[4], t=out.t, valid=active, clearance=c_new,
@@ -216,22 +238,95 @@ def episode(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: An
                     attraction=info.attraction & active, target=k)
         return out, tr
 
-    final, traces = lax.scan(step, init, None, length=max_steps)
-    res = EpisodeResult(
+    return step
+
+
+def finish(final: EpisodeState, t0: Any) -> EpisodeResult:
+    """Per-episode results from the last state."""
+    return EpisodeResult(
         reached=final.reached, collision=final.collision, contact=final.contact,
         stuck=final.stuck, time_to_goal=final.t_goal - t0, path_length=final.length,
         sum_abs_dtheta=final.sum_dth, max_abs_w=final.max_w, max_abs_dw=final.max_dw,
         min_clearance=final.min_clear, steps=final.steps)
-    return res, traces
+
+
+#: Steps per chunk of :func:`episodes_early_exit`.
+EXIT_CHUNK = 64
+
+
+def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
+                        n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
+                        world_batched: bool, chunk: int = EXIT_CHUNK) -> tuple[EpisodeResult, Traces]:
+    """A batch of B episodes (leading axis) that stops as soon as every episode has ended.
+
+    The vmapped :func:`episode` scans all ``max_steps`` steps even when every robot has long
+    reached its goal (navigation step limits are generous, ~4x a typical episode). Here the
+    vmapped scan runs ``chunk`` steps at a time inside a ``lax.while_loop`` whose condition is
+    "some episode of the batch is still running", writing each chunk's traces into
+    ``(B, max_steps)`` buffers. Active steps compute exactly what :func:`episode` computes (the
+    same step function); trace rows never executed are filled as :func:`episode` leaves them
+    after the end (the final pose, speed and time, ``valid`` False, the target index kept; the
+    clearance is that of the final pose). The results equal :func:`episode`'s (positions, speeds,
+    flags bit for bit; the clearance values up to float32 rounding, ~1e-6 m: XLA fuses the
+    vmapped chunk differently)."""
+    chunk = int(max(1, min(chunk, max_steps)))
+    n_chunks = -(-max_steps // chunk)
+    length = n_chunks * chunk
+    w_axis = 0 if world_batched else None
+    init = jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
+                    in_axes=(w_axis, 0, 0, 0, 0, 0, 0))(world, start, goal, subgoals, n_subgoals,
+                                                        t0, sensed0)
+    b = start.shape[0]
+    f32 = jnp.float32
+    buf = Traces(*(jnp.zeros((b, length), dt) for dt in
+                   (f32, f32, f32, f32, f32, f32, bool, f32, bool, bool, jnp.int32)))
+
+    def run_chunk(w, st, g, sg, n, i):
+        step = step_fn(config, w, g, sg, n, max_steps)
+        return lax.scan(step, st, i * chunk + jnp.arange(chunk, dtype=jnp.int32))
+
+    def body(carry):
+        i, state, tr_buf = carry
+        state, tr = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(
+            world, state, goal, subgoals, n_subgoals, i)
+        tr_buf = jax.tree_util.tree_map(
+            lambda bb, t: lax.dynamic_update_slice_in_dim(bb, t.astype(bb.dtype), i * chunk, axis=1),
+            tr_buf, tr)
+        return i + 1, state, tr_buf
+
+    def cond(carry):
+        i, state, _ = carry
+        return (i < n_chunks) & jnp.any(~state.done)
+
+    done_chunks, final, tr = lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), init, buf))
+    ran = (jnp.arange(length) < done_chunks * chunk)[None, :]
+
+    def fill(a, last):
+        return jnp.where(ran, a, last[:, None].astype(a.dtype))
+
+    robot = final.robot
+    c_end = jax.vmap(lambda w, xy, t: true_clearance(w, xy, t), in_axes=(w_axis, 0, 0))(
+        world, robot[:, :2], final.t)
+    no = jnp.zeros((b,), bool)
+    tr = Traces(x=fill(tr.x, robot[:, 0]), y=fill(tr.y, robot[:, 1]), theta=fill(tr.theta, robot[:, 2]),
+                v=fill(tr.v, robot[:, 3]), w=fill(tr.w, robot[:, 4]), t=fill(tr.t, final.t),
+                valid=fill(tr.valid, no), clearance=fill(tr.clearance, c_end),
+                dynamic_weighting=fill(tr.dynamic_weighting, no), attraction=fill(tr.attraction, no),
+                target=fill(tr.target, final.k))
+    tr = jax.tree_util.tree_map(lambda a: a[:, :max_steps], tr)
+    return finish(final, t0), tr
 
 
 @functools.lru_cache(maxsize=64)
 def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool) -> Any:
-    def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
-        return episode(config, world, start, goal, subgoals, n_subgoals, max_steps, t0, sensed0)
-
+    """jit of one episode, or of a batch (``batched``: :func:`episodes_early_exit`)."""
     if batched:
-        fn = jax.vmap(fn, in_axes=(0 if world_batched else None, 0, 0, 0, 0, 0, 0))
+        def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
+            return episodes_early_exit(config, world, start, goal, subgoals, n_subgoals, max_steps,
+                                       t0, sensed0, world_batched)
+    else:
+        def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
+            return episode(config, world, start, goal, subgoals, n_subgoals, max_steps, t0, sensed0)
     return jax.jit(fn)
 
 
