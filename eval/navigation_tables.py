@@ -7,11 +7,21 @@
 Writes under ``results/navigation/``:
 * ``tables_10_12.csv`` / ``.md``: length, turns, smoothness and safety per planner on
   ``unknown-0``, ``unknown-1``, ``unknown-many`` (Tables 10/11) and ``lab`` (Table 12);
-* ``dynamic_suite.csv`` / ``.md``: random scenarios per planner on ``paper-50`` and two MovingAI
-  maps: success, collisions, stuck, time to goal and length over the ``anyangle`` optimum, with 95%
-  confidence intervals (Wilson for rates, t for means);
+* ``static_suite.csv`` / ``.md`` (3 passable unknown boxes on or near the known shortest path --
+  each leaves a way round at most 15% longer --, no moving obstacle), ``dynamic_suite`` (the same
+  + 2 moving discs crossing the path) and ``blocking_suite`` (3 boxes that may close a corridor,
+  the goal still reachable):
+  random scenarios per planner on ``paper-50`` and two MovingAI maps: success, collisions, stuck,
+  time to goal and length over the ``anyangle`` optimum, with 95% confidence intervals (Wilson
+  for rates, t for means), and the failure reasons;
 * ``<scenario>_<planner>.png`` paths and profiles; ``run.json`` with the config, the seeds and the
   package versions.
+
+Robot profile: ``qbot2e`` by default (the real robot of Sec. 4.4). With the paper's Table 9
+profile (``--profile paper``: 1.5 m/s but 20 deg/s) and the Fig. 6-tuned sector width
+(``sector_delta`` = 4 m) the robot is pushed off GHHO's route between paper-50's 1 m obstacles and
+gets stuck (measured: docs/benchmarks.md); ``sector_delta`` = 2 m gets it through but loses the
+Fig. 6/7 behaviour, so the default stays as tuned and the evaluation runs the QBot 2e.
 
 How the paper's Yes/No columns are judged (our thresholds, also in docs/metrics.md):
 * **Smoothness = Yes** iff the driven trajectory is executable by the robot: max |omega| <= the
@@ -75,12 +85,13 @@ def named_tables(args, out: Path) -> list[dict]:
     rows = []
     for name in ("unknown-0", "unknown-1", "unknown-many", "lab"):
         sc = get_scenario(name)
-        if args.profile and name != "lab":
+        if name != "lab":
             sc = dataclasses.replace(sc, profile=args.profile)
         _, opt = anyangle(sc.grid_map.occupancy, sc.start, sc.goal)
-        for planner in PLANNERS:
+        for planner in args.planners:
             t0 = time.perf_counter()
-            res = navigate(sc, planner, list(range(args.seeds)), global_config=args.global_config)
+            res = navigate(sc, planner, list(range(args.seeds)), global_config=args.global_config,
+                           devices=args.devices)
             cfg = dwa_config(sc, planner)
             reached = [e for e in res.episodes if e["reached"]]
             for e in res.episodes:
@@ -107,33 +118,58 @@ def named_tables(args, out: Path) -> list[dict]:
     return rows
 
 
-def dynamic_suite(args, out: Path) -> list[dict]:
+#: kind -> (moving discs?, passable boxes only?). "static": the issue's random static-unknown suite
+#: (boxes a local planner can get round: ``random_scenario(max_detour=...)``); "dynamic": the same
+#: plus moving discs; "blocking": boxes anywhere the goal stays reachable, corridors closed
+#: included (what replanning is for).
+SUITES = {"static": (False, True), "dynamic": (True, True), "blocking": (False, False)}
+
+
+def suite_rows(args, out: Path, kind: str) -> list[dict]:
+    """``kind`` = "static" (unknown boxes, no moving obstacles: the issue's random static-unknown
+    suite) or "dynamic" (unknown boxes and moving discs). Every planner runs the same scenarios;
+    ghho, ghho-dwa and ghho-dwa-replan share their GHHO plans (fusion.plan_scenarios)."""
+    from ghho_jax.fusion import mean_interval
+
+    with_moving, passable = SUITES[kind]
+    n_moving = args.moving if with_moving else 0
+    detour = args.max_detour if passable else None
     rows = []
     for spec in SUITE_MAPS[: args.suite_maps]:
         gm = load_map(spec)
         seeds = list(range(args.suite_seed, args.suite_seed + args.suite_n))
-        scenarios = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=args.moving,
-                                     profile=args.profile or "paper") for s in seeds]
+        t0 = time.perf_counter()
+        scenarios = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=n_moving,
+                                     profile=args.profile, max_detour=detour) for s in seeds]
         optima = [anyangle(gm.occupancy, sc.start, sc.goal)[1] * gm.resolution for sc in scenarios]
-        for planner in PLANNERS:
+        print(f"[{kind} {Path(spec).stem}] {len(scenarios)} scenarios + optima in "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)
+        for planner in args.planners:
             t0 = time.perf_counter()
-            res = navigate_batch(scenarios, planner, seeds, global_config=args.global_config)
+            res = navigate_batch(scenarios, planner, seeds, global_config=args.global_config,
+                                 devices=args.devices)
             for e, opt in zip(res.episodes, optima):
                 e["over_optimum"] = e["length"] / opt if e["reached"] else None
             sm = summarise(res.episodes)
-            over = [e["over_optimum"] for e in res.episodes if e["over_optimum"] is not None]
-            from ghho_jax.fusion import mean_interval
-
-            ov = mean_interval(over)
+            ov = mean_interval([e["over_optimum"] for e in res.episodes if e["over_optimum"] is not None])
+            reasons: dict[str, int] = {}
+            for e in res.episodes:
+                if not e["reached"]:
+                    key = (e.get("reason") or "not reached").split(":")[0]
+                    reasons[key] = reasons.get(key, 0) + 1
             rows.append({
-                "map": Path(spec).stem, "planner": planner, "episodes": sm["episodes"],
+                "suite": kind, "map": Path(spec).stem, "planner": planner, "profile": args.profile,
+                "episodes": sm["episodes"],
                 "success": sm["reached_rate"], "success_ci": sm["reached_ci95"],
                 "collision": sm["collision_rate"], "collision_ci": sm["collision_ci95"],
-                "stuck": sm["stuck_rate"], "time_s": sm["time_s"]["mean"], "time_ci": sm["time_s"]["ci95"],
+                "stuck": sm["stuck_rate"], "stuck_ci": sm["stuck_ci95"],
+                "time_s": sm["time_s"]["mean"], "time_ci": sm["time_s"]["ci95"],
                 "length_over_opt": ov["mean"], "length_over_opt_ci": ov["ci95"],
+                "failures": json.dumps(reasons, sort_keys=True),
                 "wall_s": time.perf_counter() - t0,
             })
             print(rows[-1], flush=True)
+            write_table(rows, out / f"{kind}_suite")     # after every planner: a cut run keeps its rows
     return rows
 
 
@@ -144,23 +180,44 @@ def main(argv=None) -> int:
     ap.add_argument("--suite-n", type=int, default=1000, help="random scenarios per map")
     ap.add_argument("--suite-maps", type=int, default=3)
     ap.add_argument("--suite-seed", type=int, default=10_000)
+    ap.add_argument("--suites", default="static,dynamic,blocking",
+                    help="comma list of random suites: static (passable unknown boxes), dynamic "
+                         "(+ moving discs), blocking (boxes may close corridors)")
+    ap.add_argument("--max-detour", type=float, default=0.15,
+                    help="passable boxes: the way round is at most (1 + this) x the known shortest length")
     ap.add_argument("--unknown", type=int, default=3)
     ap.add_argument("--moving", type=int, default=2)
-    ap.add_argument("--profile", choices=["paper", "qbot2e"], default=None)
+    ap.add_argument("--profile", choices=["paper", "qbot2e"], default="qbot2e",
+                    help="robot profile of the paper-50 named scenarios and the random suites "
+                         "(default qbot2e; see the module docstring)")
+    ap.add_argument("--planners", default=",".join(PLANNERS))
+    ap.add_argument("--global-config", default=None,
+                    help='JSON overrides of the global planners, e.g. \'{"population": 30}\'')
+    ap.add_argument("--devices", type=int, default=None, metavar="N",
+                    help="shard the episode batches and the global planner's seeds over the first N "
+                         "JAX devices (default: all)")
     ap.add_argument("--skip-suite", action="store_true")
+    ap.add_argument("--skip-named", action="store_true")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
-    args.global_config = {}
+    args.planners = [p for p in args.planners.split(",") if p]
+    args.global_config = json.loads(args.global_config) if args.global_config else {}
     if args.quick:
         args.seeds, args.suite_n, args.suite_maps = 2, 8, 1
-        args.global_config = {"iterations": 40, "population": 20}
+        args.global_config = {"iterations": 40, "population": 20, **args.global_config}
+    if args.devices is not None:
+        args.global_config["devices"] = args.devices
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = named_tables(args, out)
-    write_table(rows, out / "tables_10_12")
-    suite = [] if args.skip_suite else dynamic_suite(args, out)
-    write_table(suite, out / "dynamic_suite")
+    if not args.skip_named:
+        rows = named_tables(args, out)
+        write_table(rows, out / "tables_10_12")
+    if not args.skip_suite:
+        for kind in [k for k in args.suites.split(",") if k]:
+            if kind not in SUITES:
+                raise SystemExit(f"error: --suites={kind}: choose from {sorted(SUITES)}")
+            suite_rows(args, out, kind)
     (out / "run.json").write_text(json.dumps({
         "args": {k: v for k, v in vars(args).items()}, "versions": package_versions(),
         "wall_s": time.perf_counter() - t0}, indent=2, default=str))

@@ -19,7 +19,10 @@ Named scenarios
 
 ``random_scenario(grid_map, seed, ...)`` draws start and goal, ``n_unknown`` boxes on or near the
 known shortest path (each on cells that are free, so boxes never overlap the map or each other) and
-``n_moving`` discs crossing it. Nothing is placed within ``keep_out`` cells
+``n_moving`` discs crossing it. With ``max_detour = f`` every box must also leave a way round
+that is at most ``(1 + f)`` times the known shortest length (8-connected, robot-inflated): a
+*passable* box, which a local planner can avoid, not one that closes a corridor (which only a
+global replan gets past). Nothing is placed within ``keep_out`` cells
 of the start or the goal, and the goal stays reachable (8-connected, on the true map inflated by
 the robot radius) or the draw is repeated; if it cannot be done an :class:`InputError` names the
 count that does not fit. Randomness is a NumPy ``Generator`` seeded with the scenario seed
@@ -86,15 +89,20 @@ def _robot_radius(profile: str) -> float:
     return float(default_config(profile=profile).radius)
 
 
-def _reachable(occ: np.ndarray, start, goal, radius_m: float, resolution: float) -> bool:
+def _route_length(occ: np.ndarray, start, goal, radius_m: float, resolution: float) -> float | None:
+    """8-connected shortest length (cells) on ``occ`` inflated by the robot radius; None if none."""
     from ghho_jax.geometry import inflate_occupancy
     from ghho_jax.reference import astar
 
     occ = inflate_occupancy(occ, radius_m / resolution)
     if occ[start[1], start[0]] or occ[goal[1], goal[0]]:
-        return False
-    path, _ = astar(occ, start, goal)
-    return path is not None
+        return None
+    path, length = astar(occ, start, goal)
+    return None if path is None else float(length)
+
+
+def _reachable(occ: np.ndarray, start, goal, radius_m: float, resolution: float) -> bool:
+    return _route_length(occ, start, goal, radius_m, resolution) is not None
 
 
 def _known_path(grid_map: GridMap, start, goal) -> np.ndarray:
@@ -239,7 +247,8 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
                     profile: str = "paper", box_sizes: tuple[int, ...] = (1, 2), keep_out: int = 3,
                     speed_range: tuple[float, float] = (0.2, 0.6), disc_radius: float = 0.4,
                     amplitude_range: tuple[float, float] = (2.0, 5.0), min_distance: float | None = None,
-                    max_tries: int = 200, name: str = "random") -> Scenario:
+                    max_tries: int = 200, name: str = "random",
+                    max_detour: float | None = None) -> Scenario:
     """Draw a random scenario on ``grid_map`` (see the module docstring)."""
     seed = check_number("seed", seed, integer=True, nonnegative=True)
     n_unknown = check_number("n_unknown", n_unknown, integer=True, nonnegative=True)
@@ -267,6 +276,9 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
         raise InputError("map", grid_map.name or grid_map.shape,
                          f"no reachable start/goal pair at least {min_distance:.1f} cells apart found")
     path = _known_path(grid_map, start, goal)
+    known_len = _route_length(occ, start, goal, radius, res)
+    if max_detour is not None:
+        max_detour = check_number("max_detour", max_detour, nonnegative=True)
     # 2) unknown boxes on or near the path, keeping the goal reachable
     boxes: list[np.ndarray] = []
     truth = occ.copy()
@@ -281,8 +293,11 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
                 continue
             trial = truth.copy()
             trial[b[1]:b[3], b[0]:b[2]] = True
-            if not _reachable(trial, start, goal, radius, res):
+            true_len = _route_length(trial, start, goal, radius, res)
+            if true_len is None:
                 continue
+            if max_detour is not None and true_len > (1.0 + max_detour) * known_len + 1e-9:
+                continue       # the box closes a corridor: no local way round (replanning needed)
             truth = trial
             boxes.append(b)
             break

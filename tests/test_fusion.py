@@ -173,3 +173,16 @@ def test_replanning_resumes_and_sees_obstacles():
                       dwa_overrides=faithful).episodes[0]
     assert not plain["reached"] and plain["stuck"]        # the paper's system cannot adapt here
     assert replan["reached"] and not replan["collision"]  # the replanning variant gets through
+
+
+def test_random_scenario_passable_boxes_leave_a_short_way_round():
+    from ghho_jax.scenarios import _route_length
+
+    gm = builtin_scenario("paper-50").grid_map
+    for seed in range(3):
+        sc = random_scenario(gm, seed, n_unknown=3, n_moving=0, profile="qbot2e", max_detour=0.15)
+        known = _route_length(gm.occupancy, sc.start, sc.goal, 0.176, 1.0)
+        true = _route_length(sc.true_occupancy(), sc.start, sc.goal, 0.176, 1.0)
+        assert len(sc.unknown_boxes) == 3 and true <= 1.15 * known + 1e-9
+    with pytest.raises(InputError, match="max_detour"):
+        random_scenario(gm, 0, max_detour=-1.0)
