@@ -1,0 +1,148 @@
+"""Speed of the navigation suite: N random scenarios for one planner as one batched computation.
+
+    .venv/bin/python eval/bench_navigation.py                      # 1000 scenarios, CPU
+    .venv/bin/python eval/bench_navigation.py --n 100000 --planner dwa --json out.json   # GPU
+    PYTHONPATH=$PWD python3 eval/bench_navigation.py --n 100000 --chunk 16384 ...         # device machine
+
+Phases, timed apart (``block_until_ready`` inside the library before every clock read):
+
+* ``scenarios``: drawing the random scenarios (host NumPy, ``random_scenario``) and the
+  ``anyangle`` optima (host SciPy) -- skipped with ``--no-optima``;
+* ``global``: the global planner for every (scenario, seed) pair (``fusion.plan_scenarios``: one
+  batched call per static problem shape), its compile time reported apart (a second, warm call on
+  fresh seeds measures the run);
+* ``episodes``: the DWA episodes of all scenarios as one sharded batched computation
+  (``fusion._run_dwa``, early exit when every episode has ended), compile time apart: the first
+  call compiles, the second (same shapes, same inputs) is timed.
+
+``--chunk C`` splits the episode batch into chunks of C scenarios (device memory: the traces are
+``(C, max_steps)`` per field). Reports episodes/s and robot-control-steps/s (executed steps of
+still-running episodes) and writes ``--json``. The device kind is printed with every figure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=1000, help="random scenarios")
+    ap.add_argument("--map", default="paper-50")
+    ap.add_argument("--planner", default="ghho-dwa", choices=["ghho-dwa", "dwa"])
+    ap.add_argument("--profile", default="qbot2e", choices=["paper", "qbot2e"])
+    ap.add_argument("--unknown", type=int, default=3)
+    ap.add_argument("--moving", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=10_000)
+    ap.add_argument("--global-config", default=None, help="JSON overrides of GHHO")
+    ap.add_argument("--chunk", type=int, default=0, help="episode-batch chunk (0: all at once)")
+    ap.add_argument("--max-steps", type=int, default=0, help="episode step limit (0: the default)")
+    ap.add_argument("--devices", type=int, default=None)
+    ap.add_argument("--no-optima", action="store_true")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+
+    import jax
+
+    from ghho_jax.fusion import (_pad_subgoals, _run_dwa, _start_pose, default_max_steps, dwa_config,
+                                 plan_scenarios, subgoals_from_path, world_for)
+    from ghho_jax.dwa import stack_worlds
+    from ghho_jax.maps import load_map
+    from ghho_jax.reference import anyangle
+    from ghho_jax.scenarios import random_scenario
+    from ghho_jax.versions import package_versions
+
+    dev = jax.devices()[0]
+    kind = f"{dev.platform}:{getattr(dev, 'device_kind', '?')} x{len(jax.devices())}"
+    out = {"args": vars(args), "device": kind, "versions": package_versions()}
+    print(f"device {kind}; {args.n} scenarios on {args.map}, planner {args.planner}, profile {args.profile}",
+          flush=True)
+    gm = load_map(args.map)
+    seeds = list(range(args.seed, args.seed + args.n))
+    t0 = time.perf_counter()
+    scenarios = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=args.moving, profile=args.profile)
+                 for s in seeds]
+    out["scenarios_s"] = time.perf_counter() - t0
+    if not args.no_optima:
+        t0 = time.perf_counter()
+        optima = [anyangle(gm.occupancy, sc.start, sc.goal)[1] * gm.resolution for sc in scenarios]
+        out["optima_s"] = time.perf_counter() - t0
+    print(f"[scenarios] drawn in {out['scenarios_s']:.1f} s; optima {out.get('optima_s', 0):.1f} s", flush=True)
+
+    config = dwa_config(scenarios[0], args.planner)
+    gcfg = json.loads(args.global_config) if args.global_config else {}
+    if args.devices is not None:
+        gcfg["devices"] = args.devices
+    subgoal_list = [None] * args.n
+    if args.planner == "ghho-dwa":
+        t0 = time.perf_counter()
+        plans = plan_scenarios(scenarios, "ghho", seeds, gcfg)
+        first_s = time.perf_counter() - t0
+        compile_s = sum({p.extra.get("compile_s", 0.0) for p in plans})
+        # warm: the same problems with other seeds (nothing cached, programs compiled)
+        t0 = time.perf_counter()
+        plan_scenarios(scenarios, "ghho", [s + 10 ** 7 for s in seeds], gcfg)
+        warm_s = time.perf_counter() - t0
+        ok = sum(p.success for p in plans)
+        out["global"] = {"first_call_s": first_s, "compile_s": compile_s, "warm_s": warm_s,
+                         "success": ok, "runs_per_s": args.n / warm_s}
+        print(f"[global ghho] first call {first_s:.1f} s (compile {compile_s:.1f} s), warm {warm_s:.2f} s "
+              f"= {args.n / warm_s:,.0f} runs/s; {ok}/{args.n} feasible", flush=True)
+        subgoal_list = [subgoals_from_path(gm, p.path) if p.success else None for p in plans]
+    starts = np.stack([_start_pose(sc, s[0] if s is not None and len(s) else None)
+                       for sc, s in zip(scenarios, subgoal_list)])
+    goals = np.stack([gm.to_world(np.asarray(sc.goal, float) + 0.5) for sc in scenarios]).astype(np.float32)
+    subgoals, n_sub = _pad_subgoals(subgoal_list)
+    max_steps = args.max_steps or default_max_steps(scenarios[0], config)
+    chunk = args.chunk or args.n
+    t0 = time.perf_counter()
+    worlds = [world_for(sc) for sc in scenarios]
+    out["worlds_s"] = time.perf_counter() - t0
+
+    def run_all():
+        res = {"reached": [], "collision": [], "stuck": [], "steps": []}
+        for a in range(0, args.n, chunk):
+            b = min(a + chunk, args.n)
+            o = _run_dwa(config, stack_worlds(worlds[a:b]), starts[a:b], goals[a:b], subgoals[a:b],
+                         n_sub[a:b], max_steps, devices=args.devices)
+            for k in res:
+                res[k].append(o[k])
+        return {k: np.concatenate(v) for k, v in res.items()}
+
+    t0 = time.perf_counter()
+    run_all()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = run_all()
+    run_s = time.perf_counter() - t0
+    steps = int(res["steps"].sum())
+    out["episodes"] = {"first_call_s": first, "run_s": run_s, "max_steps": max_steps, "chunk": chunk,
+                       "executed_steps": steps, "episodes_per_s": args.n / run_s,
+                       "robot_steps_per_s": steps / run_s,
+                       "reached": int(res["reached"].sum()), "collision": int(res["collision"].sum()),
+                       "stuck": int(res["stuck"].sum())}
+    e = out["episodes"]
+    print(f"[episodes {args.planner}] first call (compile + run) {first:.1f} s; run {run_s:.2f} s = "
+          f"{e['episodes_per_s']:,.0f} episodes/s, {e['robot_steps_per_s']:,.0f} robot-steps/s "
+          f"({steps:,} executed steps, limit {max_steps}); reached {e['reached']}, collisions "
+          f"{e['collision']}, stuck {e['stuck']} [{kind}]", flush=True)
+    total = run_s + (out["global"]["warm_s"] if "global" in out else 0.0)
+    out["suite_after_compile_s"] = total
+    print(f"[suite] {args.n} scenarios, {args.planner}, after compilation: {total:.1f} s "
+          f"(global + episodes; scenario drawing {out['scenarios_s']:.1f} s and world building "
+          f"{out['worlds_s']:.1f} s on the host apart) [{kind}]", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
