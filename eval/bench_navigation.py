@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     ap.add_argument("--max-steps", type=int, default=0, help="episode step limit (0: the default)")
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--no-optima", action="store_true")
+    ap.add_argument("--distinct", type=int, default=0,
+                    help="draw only K distinct scenarios; episode i runs scenario i mod K with seed "
+                         "i (host-side drawing and world building stay O(K); 0: all distinct)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
@@ -63,17 +66,20 @@ def main(argv=None) -> int:
     dev = jax.devices()[0]
     kind = f"{dev.platform}:{getattr(dev, 'device_kind', '?')} x{len(jax.devices())}"
     out = {"args": vars(args), "device": kind, "versions": package_versions()}
-    print(f"device {kind}; {args.n} scenarios on {args.map}, planner {args.planner}, profile {args.profile}",
-          flush=True)
+    print(f"device {kind}; {args.n} episodes on {args.map} ({args.distinct or args.n} distinct random "
+          f"scenarios), planner {args.planner}, profile {args.profile}", flush=True)
     gm = load_map(args.map)
     seeds = list(range(args.seed, args.seed + args.n))
+    k_distinct = args.distinct or args.n
     t0 = time.perf_counter()
-    scenarios = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=args.moving, profile=args.profile)
-                 for s in seeds]
+    distinct = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=args.moving, profile=args.profile)
+                for s in seeds[:k_distinct]]
+    scenarios = [distinct[i % k_distinct] for i in range(args.n)]
     out["scenarios_s"] = time.perf_counter() - t0
+    out["distinct_scenarios"] = k_distinct
     if not args.no_optima:
         t0 = time.perf_counter()
-        optima = [anyangle(gm.occupancy, sc.start, sc.goal)[1] * gm.resolution for sc in scenarios]
+        optima = [anyangle(gm.occupancy, sc.start, sc.goal)[1] * gm.resolution for sc in distinct]
         out["optima_s"] = time.perf_counter() - t0
     print(f"[scenarios] drawn in {out['scenarios_s']:.1f} s; optima {out.get('optima_s', 0):.1f} s", flush=True)
 
@@ -104,7 +110,8 @@ def main(argv=None) -> int:
     max_steps = args.max_steps or default_max_steps(scenarios[0], config)
     chunk = args.chunk or args.n
     t0 = time.perf_counter()
-    worlds = [world_for(sc) for sc in scenarios]
+    built = {id(sc): world_for(sc) for sc in distinct}
+    worlds = [built[id(sc)] for sc in scenarios]
     out["worlds_s"] = time.perf_counter() - t0
 
     def run_all():
