@@ -1,6 +1,11 @@
 """Speed of one DWA control step (JAX) against a plain NumPy per-sample Python-loop DWA.
 
     .venv/bin/python eval/bench_dwa.py [--batch 1024] [--big-batch 16384] [--repeats 20]
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 .venv/bin/python eval/bench_dwa.py --episodes 1024
+
+With several JAX devices (on a CPU: one forced host device per core, as above) the batch and the
+episodes are also timed sharded over all of them (XLA runs one device's elementwise work on one
+thread, so a single CPU device uses one core).
 
 Reports, after compilation (compile time printed apart): one robot, one control step at the
 paper's sample grid (3 x 11) and at 20 x 20; a vmapped batch of robots (robot-control-steps/s,
@@ -224,6 +229,24 @@ def main():
         med, mn = time_fn(lambda: f(world, st, gs, ts, ss), max(3, args.repeats // 2))
         print(f"[batch {b}, paper grid, {variant}] compile {comp:.2f} s; {med * 1e3:.1f} ms per "
               f"batch step -> {b / med:,.0f} robot-control-steps/s (best {b / mn:,.0f})")
+        if len(jax.devices()) > 1:
+            # the same batch sharded over every device (on a CPU: one XLA host device per core,
+            # XLA_FLAGS=--xla_force_host_platform_device_count=N; one device runs one thread)
+            from ghho_jax.dwa.planner import _dwa_step
+            from ghho_jax.planners.common import sharded_call
+
+            rows = (np.asarray(st), np.asarray(gs), np.asarray(ts), np.asarray(ss))
+
+            def block(r, w, cfg=cfg):
+                return jax.vmap(lambda a, g_, t_, s_: _dwa_step(cfg, w, a, g_, t_, s_)[:2])(*r)
+
+            _, comp, _ = sharded_call(("bench_dwa", cfg), block, rows, world)
+            runs = [sharded_call(("bench_dwa", cfg), block, rows, world)[2]
+                    for _ in range(max(3, args.repeats // 2))]
+            med, mn = float(np.median(runs)), float(min(runs))
+            print(f"[batch {b}, paper grid, {variant}, sharded over {len(jax.devices())} devices] "
+                  f"compile {comp:.2f} s; {med * 1e3:.1f} ms per batch step -> {b / med:,.0f} "
+                  f"robot-control-steps/s (best {b / mn:,.0f})")
     if args.episodes:
         # whole episodes (lax.scan over the steps, vmapped over robots): what the evaluation runs
         b, k = args.episodes, args.episode_steps
@@ -240,9 +263,26 @@ def main():
                 res, _ = run_episodes(cfg, world, starts, goals, max_steps=k)
                 jax.block_until_ready(res)
                 ts.append(time.perf_counter() - t0)
-            print(f"[episodes {b} robots x {k} steps, {variant}] first call {comp:.1f} s; "
-                  f"{min(ts):.2f} s -> {b * k / np.median(ts):,.0f} robot-control-steps/s "
-                  f"(best {b * k / min(ts):,.0f}); reached {int(np.sum(res.reached))}/{b}")
+            done = int(np.sum(res.steps))     # executed steps (episodes stop at the goal)
+            print(f"[episodes {b} robots x <= {k} steps, {variant}] first call {comp:.1f} s; "
+                  f"{min(ts):.2f} s -> {done / np.median(ts):,.0f} robot-control-steps/s "
+                  f"(best {done / min(ts):,.0f}; {done:,} executed steps); reached "
+                  f"{int(np.sum(res.reached))}/{b}")
+            if len(jax.devices()) > 1:
+                from ghho_jax.fusion import _run_dwa
+
+                sub, n_sub = np.zeros((b, 1, 2), np.float32), np.zeros(b, np.int32)
+                g32 = goals.astype(np.float32)
+                _run_dwa(cfg, world, starts, g32, sub, n_sub, k)          # compile
+                ts = []
+                for _ in range(3):
+                    t0 = time.perf_counter()
+                    o = _run_dwa(cfg, world, starts, g32, sub, n_sub, k)
+                    ts.append(time.perf_counter() - t0)
+                done = int(o["steps"].sum())
+                print(f"[episodes {b} robots x <= {k} steps, {variant}, sharded over "
+                      f"{len(jax.devices())} devices (fusion._run_dwa, traces copied to the host)] "
+                      f"{done / np.median(ts):,.0f} robot-control-steps/s (best {done / min(ts):,.0f})")
 
 
 if __name__ == "__main__":
