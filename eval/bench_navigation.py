@@ -110,15 +110,19 @@ def main(argv=None) -> int:
     max_steps = args.max_steps or default_max_steps(scenarios[0], config)
     chunk = args.chunk or args.n
     t0 = time.perf_counter()
-    built = {id(sc): world_for(sc) for sc in distinct}
-    worlds = [built[id(sc)] for sc in scenarios]
+    # the K distinct worlds stacked once; a chunk's worlds are gathered from them by index
+    stacked = stack_worlds([world_for(sc) for sc in distinct])
     out["worlds_s"] = time.perf_counter() - t0
+
+    def worlds_of(a, b):
+        idx = np.arange(a, b) % k_distinct
+        return jax.tree_util.tree_map(lambda x: x[idx], stacked)
 
     def run_all():
         res = {"reached": [], "collision": [], "stuck": [], "steps": []}
         for a in range(0, args.n, chunk):
             b = min(a + chunk, args.n)
-            o = _run_dwa(config, stack_worlds(worlds[a:b]), starts[a:b], goals[a:b], subgoals[a:b],
+            o = _run_dwa(config, worlds_of(a, b), starts[a:b], goals[a:b], subgoals[a:b],
                          n_sub[a:b], max_steps, devices=args.devices)
             for k in res:
                 res[k].append(o[k])
