@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                          "success": ok, "runs_per_s": args.n / warm_s}
         print(f"[global ghho] first call {first_s:.1f} s (compile {compile_s:.1f} s), warm {warm_s:.2f} s "
               f"= {args.n / warm_s:,.0f} runs/s; {ok}/{args.n} feasible", flush=True)
-        subgoal_list = [subgoals_from_path(gm, p.path) if p.success else None for p in plans]
+        subgoal_list = [subgoals_from_path(gm, p.path, config) if p.success else None for p in plans]
     starts = np.stack([_start_pose(sc, s[0] if s is not None and len(s) else None)
                        for sc, s in zip(scenarios, subgoal_list)])
     goals = np.stack([gm.to_world(np.asarray(sc.goal, float) + 0.5) for sc in scenarios]).astype(np.float32)

@@ -162,12 +162,28 @@ def plan_scenarios(scenarios: Sequence[Scenario], algo: str, seeds: Sequence[int
     return [_PLAN_CACHE[key(sc, sd)] for sc, sd in zip(scenarios, seeds)]
 
 
-def subgoals_from_path(grid_map, path_grid: np.ndarray) -> np.ndarray:
-    """Key points of a global path in metres, without the start point (the last is the goal)."""
+def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> np.ndarray:
+    """Key points of a global path in metres, without the start point (the last is the goal).
+
+    With ``config.subgoal_merge = f > 0`` (a navigation fix, on with ``nav_fixes``) a key point
+    closer than ``f * config.subgoal_radius`` to the previous kept one (the start for the first)
+    is dropped; the goal is always kept. A jagged waypoint path on a fine grid (``lab``: 0.05 m
+    cells) has key points ~0.2 m apart, inside the switching radius, and the robot looped
+    around them (lab: 14.5-17.8 m driven for a 6.4 m global path; 8.6-9.3 m with the merge)."""
     from ghho_jax.metrics import key_points
 
     kp = key_points(np.asarray(path_grid, float))
-    return grid_map.to_world(kp[1:])
+    pts = grid_map.to_world(kp)
+    gap = float(getattr(config, "subgoal_merge", 0.0) or 0.0) * float(getattr(config, "subgoal_radius", 0.0) or 0.0)
+    if gap <= 0 or len(pts) < 3:
+        return pts[1:]
+    kept, last = [], pts[0]
+    for p in pts[1:-1]:
+        if np.hypot(*(p - last)) >= gap:
+            kept.append(p)
+            last = p
+    kept.append(pts[-1])
+    return np.asarray(kept)
 
 
 def _pad_subgoals(subgoal_list: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
@@ -384,7 +400,7 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
         for i, p in enumerate(plan_scenarios(scenarios, algo, seeds, global_config)):
             plans[i] = p
             if p.success:
-                subgoal_list[i] = subgoals_from_path(scenarios[i].grid_map, p.path)
+                subgoal_list[i] = subgoals_from_path(scenarios[i].grid_map, p.path, config)
             else:
                 reasons[i] = f"global planner failed: {p.reason}"
     shared = all(sc is first for sc in scenarios)

@@ -354,7 +354,7 @@ def navigate_physics(scenario: Scenario, planner: str, seeds: Sequence[int], *,
         plans = fusion.global_plans(scenario, algo, seeds, global_config)
         for i, p in enumerate(plans):
             if p.success:
-                subgoal_list[i] = fusion.subgoals_from_path(gm, p.path)
+                subgoal_list[i] = fusion.subgoals_from_path(gm, p.path, config)
             else:
                 reasons[i] = f"global planner failed: {p.reason}"
     starts = np.stack([fusion._start_pose(scenario, s[0] if s is not None and len(s) else None)

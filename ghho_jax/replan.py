@@ -183,7 +183,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
                     plan = None
                 replans[i] += 1
                 if plan is not None and plan.success:
-                    routes[i] = subgoals_from_path(known, plan.path)
+                    routes[i] = subgoals_from_path(known, plan.path, config)
                     best_d[i], t_best[i] = d, now
             elif is_stuck:
                 stuck[i], done[i] = True, True

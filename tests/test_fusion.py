@@ -119,9 +119,22 @@ def test_ghho_dwa_uses_key_points_as_subgoals(nav_results):
     for path, kp in zip(res.global_paths, res.key_points):
         if path is None:
             continue
-        expect = sc.grid_map.to_world(key_points(path)[1:])
-        assert np.allclose(kp, expect)
+        every = sc.grid_map.to_world(key_points(path))
+        # subgoals: the key points in order (subgoal_merge drops those closer than 2 subgoal radii
+        # to the previous kept one), the goal last
+        assert all(any(np.allclose(p, q) for q in every[1:]) for p in kp)
+        from ghho_jax.fusion import dwa_config
+
+        cfg = dwa_config(sc, "ghho-dwa")
+        inner = np.vstack([every[:1], kp[:-1]])          # start, then the kept key points
+        gaps = np.hypot(*np.diff(inner, axis=0).T)
+        assert np.all(gaps >= cfg.subgoal_merge * cfg.subgoal_radius - 1e-9)
         assert np.allclose(kp[-1], sc.grid_map.to_world(np.asarray(sc.goal) + 0.5))
+        assert len(kp) <= len(every) - 1
+    from ghho_jax.fusion import subgoals_from_path
+
+    path = next(p for p in res.global_paths if p is not None)
+    assert np.allclose(subgoals_from_path(sc.grid_map, path), sc.grid_map.to_world(key_points(path)[1:]))
 
 
 def test_summary_confidence_intervals():

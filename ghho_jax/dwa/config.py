@@ -78,6 +78,9 @@ weight turned negative and the robot fled along the border until "stuck".
 * ``trap_full_fan``: continuous only when one connected run spans the whole trap fan (an obstacle
   narrower than the fan is left to the rollouts; the U of Fig. 7 and a long wall still count).
 * ``trap_ignore_border``: rays stopped by the map border count as no hit.
+* ``subgoal_merge`` = 2: a GHHO key point closer than 2 x ``subgoal_radius`` to the previous kept
+  one is not made a subgoal (:func:`ghho_jax.fusion.subgoals_from_path`; fine-grid waypoint paths
+  had key points inside the switching radius and the robot looped around them).
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -168,6 +171,8 @@ class DWAConfig:
     subgoal_lookahead: int = 4        # "visible": later subgoals tested per step
     subgoal_los_margin: float = 0.0   # "visible": extra clearance (m) on the line of sight
     subgoal_pass_radius: float = 2.0  # "visible": a subgoal passed within this distance is done
+    subgoal_merge: float = 0.0        # key points closer than this x subgoal_radius to the previous
+    #                                   kept one are dropped (navigation fix; the goal is kept)
     subgoal_radius: float = 1.0
     goal_tolerance: float = 0.5
     stuck_time: float = 20.0
@@ -222,7 +227,8 @@ class DWAConfig:
                   "clearance_cap"):
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
-                  "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius"):
+                  "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
+                  "subgoal_merge"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))
@@ -267,7 +273,7 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 
 #: Navigation fixes beyond the paper (module docstring), on by default for the improved variant.
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
-                 trap_ignore_border=True)
+                 trap_ignore_border=True, subgoal_merge=2.0)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 
