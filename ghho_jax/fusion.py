@@ -424,7 +424,8 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
             from ghho_jax.replan import run_replanning
 
             out = run_replanning(scenarios, config, starts, goals, subgoal_list, max_steps, seeds=seeds,
-                                 global_config=global_config, global_algo=global_algo)
+                                 global_config=global_config, global_algo=global_algo,
+                                 devices=devices, device_batch=device_batch)
         else:
             subgoals, n_sub = _pad_subgoals(subgoal_list)
             out = _run_dwa(config, world, starts, goals.astype(np.float32), subgoals, n_sub, max_steps,

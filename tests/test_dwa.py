@@ -230,13 +230,14 @@ def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
         before = x < goal[0] - 3.0                         # the avoidance, not the final approach
         out[name] = (m, onset, np.abs(om[before]).max())
         assert m["reached"] and not m["collision"]
-    (mt, ot, pt), (ms, os_, ps), (mi, oi, _) = out["trad"], out["sector"], out["impr"]
+    (mt, ot, pt), (ms, os_, ps), (mi, oi, pi) = out["trad"], out["sector"], out["impr"]
     # sector field (Sec. 3.1.3 / Fig. 6): earlier, gentler, safer
     assert os_ < ot - 2.0
     assert ps < pt - math.radians(1.0)
     assert ms["min_clearance"] > mt["min_clearance"] + 0.3
-    # the full improved variant also reacts earlier and keeps a larger clearance
+    # the full improved variant also reacts earlier, turns more gently and keeps a larger clearance
     assert oi < ot - 2.0 and mi["min_clearance"] > mt["min_clearance"] + 0.3
+    assert pi < pt - math.radians(1.0)
 
 
 def test_fig7_u_trap(cfgs):
