@@ -406,3 +406,25 @@ def test_improved_follows_grid_path_key_points_around_obstacles():
     res, tr = run_episode(cfg, w, [0.5, 0.5, 0.0], kp[-1], subgoals=kp[:-1], max_steps=900)
     m = episode_metrics(res, tr, cfg)
     assert m["reached"] and not m["collision"] and m["safe"], m
+
+
+def test_known_clearance_quad_lookup_equals_sample_field():
+    """The one-gather corner-quad lookup (world.field_quad) gives exactly the bilinear
+    sample_field values, inside, on the edges and outside the map, with and without the
+    precomputed quads, for any input layout."""
+    from ghho_jax.dwa.world import known_clearance_xy
+    from ghho_jax.geometry import sample_field
+
+    rng = np.random.default_rng(3)
+    occ = rng.random((13, 17)) < 0.2
+    gm = GridMap(occ, resolution=0.5, origin=(-1.0, 2.0))
+    world = make_world(gm, max_unknown=1, max_moving=1)
+    g = np.concatenate([rng.uniform(-0.5, 17.5, (300, 1)), rng.uniform(-0.5, 13.5, (300, 1))], 1)
+    g = np.concatenate([g, [[0, 0], [17, 13], [17, 0], [0, 13], [8.5, 6.25]]]).astype(np.float32)
+    want = sample_field(np.asarray(world.field), 4, g.astype(np.float64)) * 1.0
+    xy = np.asarray(gm.to_world(g), np.float32)
+    got = np.asarray(known_clearance_xy(world, jnp.asarray(xy[:, 0]), jnp.asarray(xy[:, 1])))
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    bare = world._replace(field_quad=None)
+    got2 = known_clearance_xy(bare, jnp.asarray(xy[:, 0]).reshape(5, 61), jnp.asarray(xy[:, 1]).reshape(5, 61))
+    np.testing.assert_array_equal(np.asarray(got2).reshape(-1), got)

@@ -56,6 +56,7 @@ from ghho_jax.dwa.world import (World, moving_distance_xy, moving_state, static_
 from ghho_jax.geometry import segment_free
 
 
+
 class StepInfo(NamedTuple):
     """What one control step decided and why (all jit-friendly arrays)."""
 
@@ -176,7 +177,8 @@ def rollout(config: DWAConfig, pose: Any, v: Any, w: Any) -> tuple[Any, Any]:
 def cast_rays(dist_fn: Any, origin: Any, angles: Any, max_range: Any, iters: int,
               hit_tol: float, cone: float) -> tuple[Any, Any]:
     """Sphere tracing of rays from ``origin`` at ``angles`` (R,) through the distance function
-    ``dist_fn(x, y)`` (separate coordinate arrays).
+    ``dist_fn(x, y)`` (separate coordinate arrays); ``max_range`` and ``cone`` are scalars or
+    per-ray (R,).
 
     A ray hits when the distance at its tip is within ``hit_tol + t * cone`` (cone tracing: each
     ray stands for a cone as wide as the ray spacing, so grazing rays converge within ``iters``).
@@ -281,27 +283,34 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     cands = costs.Candidates(v=v, w=w, end_x=gx[:, -1], end_y=gy[:, -1], end_theta=pth[:, -1],
                              gap=gap, admissible=ok)
 
-    # ---- sector rays (Eqs. (20)-(25)) and the continuity fan (Sec. 3.1.4)
+    # ---- sector rays (Eqs. (20)-(25)) and the continuity fan (Sec. 3.1.4): both ray sets are
+    # sphere-traced in one loop (one pass of clearance lookups per iteration for all rays)
     zero = jnp.zeros((), jnp.float32)
+    fan_r = jnp.minimum(d_target, cfg.sector_max_range)
+    trap_half = costs.fan_half_angle(w_c, cfg.trap_min_half_angle, cfg.sector_tau)
+    sets = []
     if cfg.use_sector:
         r_s = cfg.sector_rays
-        centre = th + w_c * cfg.horizon
         span = cfg.sector_span
-        ray_angle = centre + jnp.linspace(-span, span, r_s)
-        fan_r = jnp.minimum(d_target, cfg.sector_max_range)
-        ray_dist, ray_hit = cast_rays(dist_now, xy, ray_angle, fan_r, cfg.ray_iters,
-                                      cfg.ray_hit_tol, jnp.sin(span / (r_s - 1)))
-    else:
-        ray_angle = ray_dist = jnp.zeros((1,), jnp.float32)
-        ray_hit = jnp.zeros((1,), bool)
-        fan_r = jnp.minimum(d_target, cfg.sector_max_range)
-    trap_half = costs.fan_half_angle(w_c, cfg.trap_min_half_angle, cfg.sector_tau)
+        ray_angle = th + w_c * cfg.horizon + jnp.linspace(-span, span, r_s)
+        sets.append((ray_angle, fan_r, jnp.sin(span / (r_s - 1))))
     if cfg.use_dynamic_weighting:
         r_c = cfg.trap_rays
         trap_r = jnp.minimum(d_target, cfg.trap_max_range)
         ang = th + trap_half * jnp.linspace(-1.0, 1.0, r_c)
-        td, thit = cast_rays(dist_now, xy, ang, trap_r, cfg.ray_iters, cfg.ray_hit_tol,
-                             jnp.sin(trap_half / (r_c - 1)))
+        sets.append((ang, trap_r, jnp.sin(trap_half / (r_c - 1))))
+    if sets:
+        all_d, all_hit = cast_rays(
+            dist_now, xy, jnp.concatenate([a for a, _, _ in sets]),
+            jnp.concatenate([jnp.full(a.shape, r) for a, r, _ in sets]), cfg.ray_iters,
+            cfg.ray_hit_tol, jnp.concatenate([jnp.full(a.shape, c) for a, _, c in sets]))
+    if cfg.use_sector:
+        ray_dist, ray_hit = all_d[:r_s], all_hit[:r_s]
+    else:
+        ray_angle = ray_dist = jnp.zeros((1,), jnp.float32)
+        ray_hit = jnp.zeros((1,), bool)
+    if cfg.use_dynamic_weighting:
+        td, thit = all_d[-r_c:], all_hit[-r_c:]
         hx = xy[0] + td * jnp.cos(ang)
         hy = xy[1] + td * jnp.sin(ang)
         if cfg.trap_ignore_border:

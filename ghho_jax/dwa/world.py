@@ -27,10 +27,13 @@ The planner calls the ``*_xy`` functions, which take the x and y coordinates as 
 (structure of arrays: XLA on CPU vectorises those; the ``(..., 2)`` layout with a reduction over the
 last axis did not, and cost ~15x more for the moving obstacles). They compute the same values with
 the same floating-point operations as the ``(..., 2)`` functions, which are kept (and now call them).
-The bilinear field lookup reads a copy of the field padded by one edge-replicated sample
-(``World.field_pad``, built by :func:`make_world`), so the four corner reads are flat gathers at
-``i, i + 1, i + W, i + W + 1`` without per-corner clamping; the values equal
-:func:`ghho_jax.geometry.sample_field` exactly.
+The bilinear field lookup reads ``World.field_quad`` (built by :func:`make_world`): the field
+padded by one edge-replicated sample, stored as one row of its four bilinear corners per sample
+(``[f(i, j), f(i, j + 1), f(i + 1, j), f(i + 1, j + 1)]``), so a lookup is **one** gather of four
+contiguous floats without per-corner clamping instead of four scalar gathers (XLA's CPU gathers
+are scalar loops: on the 1024-robot DWA benchmark the four gathers were ~40 % of a control step;
+the quad gather cut the traditional step from 12.2 to 8.5 ms). The values equal
+:func:`ghho_jax.geometry.sample_field`'s up to float32 rounding. Memory: 4x the padded field per world.
 """
 from __future__ import annotations
 
@@ -59,8 +62,8 @@ class World(NamedTuple):
     box_valid: Any     # (U,) bool
     moving: Any        # (M, 9) float32 [sx, sy, ex, ey, speed, r, hx, hy, phase]
     moving_valid: Any  # (M,) bool
-    field_pad: Any = None  # (Hs + 2, Ws + 2) float32: field padded by one edge sample (None: built
-    #                        on the fly from ``field``)
+    field_quad: Any = None  # ((Hs + 1) * (Ws + 1), 4) float32: the edge-padded field's bilinear
+    #                         corner quads (module docstring; None: built on the fly from ``field``)
 
     @property
     def max_unknown(self) -> int:
@@ -157,7 +160,7 @@ def make_world(grid_map: GridMap, unknown_boxes: Any = None, moving: Any = None,
         box_valid=jnp.asarray(np.arange(n_u) < len(boxes)),
         moving=jnp.asarray(pm, jnp.float32),
         moving_valid=jnp.asarray(np.arange(n_m) < len(mov)),
-        field_pad=jnp.asarray(np.pad(field32, 1, mode="edge")),
+        field_quad=jnp.asarray(_corner_quads(np.pad(field32, 1, mode="edge"), np)),
     )
 
 
@@ -166,48 +169,62 @@ def to_grid(world: World, xy: Any) -> Any:
     return (xy - world.origin) / world.resolution
 
 
-def _padded(world: World) -> Any:
-    fp = world.field_pad
-    return jnp.pad(world.field, 1, mode="edge") if fp is None else fp
+def _corner_quads(padded: Any, xp: Any) -> Any:
+    """``(Hs + 2, Ws + 2)`` padded field -> ``((Hs + 1) * (Ws + 1), 4)`` bilinear corner quads."""
+    q = xp.stack([padded[:-1, :-1], padded[:-1, 1:], padded[1:, :-1], padded[1:, 1:]], axis=-1)
+    return q.reshape(-1, 4)
+
+
+def _quads(world: World) -> Any:
+    fq = world.field_quad
+    return _corner_quads(jnp.pad(world.field, 1, mode="edge"), jnp) if fq is None else fq
 
 
 def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
     """Clearance (m) of the points ``(x, y)`` (same shapes) to the known map: the bilinear lookup
-    of :func:`ghho_jax.geometry.sample_field` (identical values), as flat gathers."""
-    fp = _padded(world)
+    of :func:`ghho_jax.geometry.sample_field` (same values up to float32 rounding), one quad
+    gather per point."""
+    shape = jnp.shape(x)
+    # flat point arrays: one contiguous index vector for the gather whatever the caller's layout
+    x = jnp.reshape(x, (-1,))
+    y = jnp.reshape(y, (-1,))
+    quads = _quads(world)
     h, w = world.field.shape[-2:]
     s = world.spc
-    gx = (x - world.origin[0]) / world.resolution
-    gy = (y - world.origin[1]) / world.resolution
-    u = gx * s - 0.5
-    v = gy * s - 0.5
+    # one scalar reciprocal instead of a division per point (the world is a traced argument in
+    # batched episodes; float32 rounding differs from sample_field's by ~1 ulp)
+    scale = s / world.resolution
+    ex = (x - world.origin[0]) * scale
+    ey = (y - world.origin[1]) * scale
+    u = ex - 0.5
+    v = ey - 0.5
     u0 = jnp.floor(u)
     v0 = jnp.floor(v)
     fu, fv = u - u0, v - v0
-    wp = w + 2
     iu = jnp.clip(u0.astype(jnp.int32), -1, w - 1) + 1
     iv = jnp.clip(v0.astype(jnp.int32), -1, h - 1) + 1
-    i = iv * wp + iu
+    i = iv * (w + 1) + iu
     # materialise the indices and weights once: otherwise XLA fuses (recomputes) the whole index
-    # arithmetic into each of the four gathers, which are scalar loops on CPU
+    # arithmetic into the gather, a scalar loop on CPU
     i, fu, fv = lax.optimization_barrier((i, fu, fv))
-    flat = fp.reshape(-1)
-    val = ((1 - fu) * (1 - fv) * flat[i] + fu * (1 - fv) * flat[i + 1]
-           + (1 - fu) * fv * flat[i + wp] + fu * fv * flat[i + wp + 1])
-    outside = (gx < 0) | (gy < 0) | (gx > w / s) | (gy > h / s)
-    return jnp.where(outside, 0.0, val)
+    q = quads[i]
+    val = ((1 - fu) * (1 - fv) * q[:, 0] + fu * (1 - fv) * q[:, 1]
+           + (1 - fu) * fv * q[:, 2] + fu * fv * q[:, 3])
+    outside = (ex < 0) | (ey < 0) | (ex > w) | (ey > h)
+    return jnp.where(outside, 0.0, val).reshape(shape)
 
 
 def box_distance_xy(x: Any, y: Any, boxes: Any, mask: Any) -> Any:
     """Smallest distance from the points ``(x, y)`` to the boxes (U, 4) selected by ``mask`` (U,)
-    (``BIG`` when none is); 0 inside. One pass per box (U is small and static)."""
-    out = jnp.full(jnp.shape(x), BIG, jnp.float32)
+    (``BIG`` when none is); 0 inside. One pass per box (U is small and static); the minimum is
+    taken over squared distances and one square root follows (sqrt is monotone and correctly
+    rounded, so the value is the same as the minimum of the per-box distances)."""
+    out = jnp.full(jnp.shape(x), BIG * BIG, jnp.float32)
     for j in range(boxes.shape[0]):
         qx = jnp.maximum(jnp.maximum(boxes[j, 0] - x, x - boxes[j, 2]), 0.0)
         qy = jnp.maximum(jnp.maximum(boxes[j, 1] - y, y - boxes[j, 3]), 0.0)
-        d = jnp.sqrt(qx * qx + qy * qy + 1e-12)
-        out = jnp.minimum(out, jnp.where(mask[j], d, BIG))
-    return out
+        out = jnp.minimum(out, jnp.where(mask[j], qx * qx + qy * qy, BIG * BIG))
+    return jnp.sqrt(out + 1e-12)
 
 
 def static_clearance_xy(world: World, x: Any, y: Any, box_mask: Any) -> Any:
