@@ -174,6 +174,16 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
 
     kp = key_points(np.asarray(path_grid, float))
     pts = grid_map.to_world(kp)
+    spacing = float(getattr(config, "subgoal_spacing", 0.0) or 0.0)
+    if spacing > 0 and len(pts) > 1:
+        dense = [pts[:1]]
+        for a, b in zip(pts[:-1], pts[1:]):
+            n = max(int(math.ceil(np.hypot(*(b - a)) / spacing)), 1)
+            dense.append(a[None, :] + (b - a)[None, :] * (np.arange(1, n + 1) / n)[:, None])
+        pts = np.concatenate(dense)
+    want = float(getattr(config, "subgoal_clearance", 0.0) or 0.0)
+    if want > 0 and len(pts) > 2:
+        pts = np.concatenate([pts[:1], offset_points(grid_map, pts[1:-1], want), pts[-1:]])
     gap = float(getattr(config, "subgoal_merge", 0.0) or 0.0) * float(getattr(config, "subgoal_radius", 0.0) or 0.0)
     if gap <= 0 or len(pts) < 3:
         return pts[1:]
@@ -184,6 +194,50 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
             last = p
     kept.append(pts[-1])
     return np.asarray(kept)
+
+
+_OFFSETS: dict[Any, Any] = {}
+
+
+def offset_points(grid_map, pts_m: np.ndarray, clearance: float, *, search: float | None = None,
+                  step: float | None = None) -> np.ndarray:
+    """Move every point (metres) whose known-map clearance is below ``clearance`` (m) to the
+    nearest point within ``search`` (default ``2 * clearance``) that has it, or to the point of
+    largest clearance there when none has it (navigation fix ``subgoal_clearance``).
+
+    Any-angle key points lie ON obstacle corners (clearance 0) and grid key points next to them:
+    the heading term then pulls the robot into the corner and the DWA stalls in the pocket beside
+    it. Clearance is the bilinear lookup of :func:`ghho_jax.geometry.clearance_field` (4 samples
+    per cell); candidates form a polar grid of spacing ``step`` (default 1/8 of the resolution).
+    The goal is never moved (callers pass the interior key points only)."""
+    from ghho_jax.geometry import clearance_field, sample_field
+
+    pts_m = np.asarray(pts_m, float).reshape(-1, 2)
+    if len(pts_m) == 0:
+        return pts_m
+    res = grid_map.resolution
+    key = (id(grid_map.occupancy), grid_map.occupancy.shape)
+    if key not in _OFFSETS or _OFFSETS[key][0] is not grid_map.occupancy:
+        _OFFSETS.clear()
+        _OFFSETS[key] = (grid_map.occupancy, clearance_field(grid_map.occupancy, 4) * res)
+    field = _OFFSETS[key][1]
+    search = 2.0 * clearance if search is None else search
+    step = res / 8.0 if step is None else step
+    radii = np.arange(step, search + 1e-9, step)
+    ang = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
+    ring = np.concatenate([[[0.0, 0.0]], (radii[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+                                           [None]).reshape(-1, 2)])
+    dist = np.hypot(ring[:, 0], ring[:, 1])
+    out = pts_m.copy()
+    for i, p in enumerate(pts_m):
+        cand = p[None, :] + ring
+        c = sample_field(field, 4, grid_map.to_grid(cand))
+        if c[0] >= clearance:
+            continue
+        ok = c >= clearance
+        j = int(np.argmin(np.where(ok, dist, np.inf))) if ok.any() else int(np.argmax(c))
+        out[i] = cand[j]
+    return out
 
 
 def _pad_subgoals(subgoal_list: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:

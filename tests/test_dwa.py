@@ -428,3 +428,48 @@ def test_known_clearance_quad_lookup_equals_sample_field():
     bare = world._replace(field_quad=None)
     got2 = known_clearance_xy(bare, jnp.asarray(xy[:, 0]).reshape(5, 61), jnp.asarray(xy[:, 1]).reshape(5, 61))
     np.testing.assert_array_equal(np.asarray(got2).reshape(-1), got)
+
+
+def test_robot_at_the_admissibility_edge_can_still_turn_away():
+    """Eq. (19)'s omega bound let a robot ~1 mm from the admissibility boundary turn at only
+    |w| <= sqrt(2 dist b_w) (0.07 rad/s): wedged beside a wall it stalled for good. The navigation
+    fix admissible_omega=False (on with nav_fixes) keeps turning on the spot admissible."""
+    occ = empty()
+    occ[CY + 1:CY + 3, 10:30] = True                   # a wall just above the robot
+    w = world_of(occ)
+    cfg = default_config("qbot2e")
+    y = CY + 1 - cfg.radius - 0.002                    # 2 mm of gap below the wall
+    state = jnp.array([20.0, y, math.pi / 2, 0.0, 0.0], jnp.float32)  # facing the wall
+    sensed = jnp.zeros((1,), bool)
+    goal = jnp.array([20.0, CY - 10.0], jnp.float32)
+    paper = cfg.replace(admissible_omega=True, record_candidates=True)
+    fixed = cfg.replace(record_candidates=True)
+    assert not fixed.admissible_omega
+    _, w_paper, i_paper = jitted_step(paper)(w, state, goal, 0.0, sensed)
+    _, w_fixed, i_fixed = jitted_step(fixed)(w, state, goal, 0.0, sensed)
+    nv, nw = fixed.samples
+    w_samples = np.tile(np.linspace(-1.0, 1.0, nw), nv) * fixed.acc_w * fixed.dt   # window at w = 0
+    adm_paper = np.asarray(i_paper.candidate_admissible)
+    adm_fixed = np.asarray(i_fixed.candidate_admissible)
+    assert adm_fixed.sum() > adm_paper.sum()
+    assert np.max(np.abs(w_samples[adm_paper])) < 0.15      # the paper's bound: sqrt(2 * 2 mm * b_w)
+    assert np.max(np.abs(w_samples[adm_fixed])) > 0.3       # the whole window
+
+
+def test_subgoal_covered_by_a_sensed_box_is_skipped():
+    from ghho_jax.dwa.episode import advance_subgoal
+
+    box = [[29.0, CY - 1.0, 31.0, CY + 1.0]]             # covers the first subgoal (30, CY)
+    w = world_of(empty(), unknown_boxes=box)
+    subgoals = jnp.array([[30.0, CY], [40.0, CY], [0.0, 0.0]], jnp.float32)
+    goal = jnp.array([50.0, CY], jnp.float32)
+    pose = jnp.array([10.0, CY, 0.0], jnp.float32)
+    k0 = jnp.zeros((), jnp.int32)
+    for fix, sensed, want in ((True, True, 1), (True, False, 0), (False, True, 0)):
+        cfg = default_config("qbot2e", subgoal_skip_blocked=fix, subgoal_switch="radius")
+        k = advance_subgoal(cfg, w, pose, jnp.array([sensed]), subgoals, jnp.asarray(2), goal, k0)
+        assert int(k) == want, (fix, sensed)
+    # the goal itself is never skipped
+    cfg = default_config("qbot2e", subgoal_skip_blocked=True, subgoal_switch="radius")
+    k = advance_subgoal(cfg, w, pose, jnp.array([True]), subgoals, jnp.asarray(0), jnp.array([30.0, CY]), k0)
+    assert int(k) == 0

@@ -112,29 +112,42 @@ def test_fusion_episode_fields(nav_results):
 
 
 def test_ghho_dwa_uses_key_points_as_subgoals(nav_results):
+    from ghho_jax.dwa import default_config
+    from ghho_jax.fusion import dwa_config, subgoals_from_path
+    from ghho_jax.geometry import clearance_field, sample_field
     from ghho_jax.metrics import key_points
 
     results, sc = nav_results
+    gm = sc.grid_map
     res = results["ghho-dwa"]
+    cfg = dwa_config(sc, "ghho-dwa")
+    field = clearance_field(gm.occupancy, 4) * gm.resolution
+    goal = gm.to_world(np.asarray(sc.goal) + 0.5)
+    checked = 0
     for path, kp in zip(res.global_paths, res.key_points):
         if path is None:
             continue
-        every = sc.grid_map.to_world(key_points(path))
-        # subgoals: the key points in order (subgoal_merge drops those closer than 2 subgoal radii
-        # to the previous kept one), the goal last
-        assert all(any(np.allclose(p, q) for q in every[1:]) for p in kp)
-        from ghho_jax.fusion import dwa_config
-
-        cfg = dwa_config(sc, "ghho-dwa")
-        inner = np.vstack([every[:1], kp[:-1]])          # start, then the kept key points
-        gaps = np.hypot(*np.diff(inner, axis=0).T)
-        assert np.all(gaps >= cfg.subgoal_merge * cfg.subgoal_radius - 1e-9)
-        assert np.allclose(kp[-1], sc.grid_map.to_world(np.asarray(sc.goal) + 0.5))
-        assert len(kp) <= len(every) - 1
-    from ghho_jax.fusion import subgoals_from_path
-
-    path = next(p for p in res.global_paths if p is not None)
-    assert np.allclose(subgoals_from_path(sc.grid_map, path), sc.grid_map.to_world(key_points(path)[1:]))
+        checked += 1
+        every = gm.to_world(key_points(path))
+        assert np.allclose(kp[-1], goal)                         # the goal last, never moved
+        # the paper's rule (no navigation fixes): exactly the key points after the start
+        faithful = default_config(profile=sc.profile, nav_fixes=False)
+        assert np.allclose(subgoals_from_path(gm, path, faithful), every[1:])
+        assert np.allclose(subgoals_from_path(gm, path), every[1:])
+        # with the fixes: densified legs, points moved to >= subgoal_clearance (when the search
+        # disc holds such a point), each near the key-point polyline, spaced about subgoal_spacing
+        inner = kp[:-1]
+        c = sample_field(field, 4, gm.to_grid(inner))
+        seg_a, seg_b = every[:-1], every[1:]
+        d = np.min([np.hypot(*(inner - (a + np.clip(np.sum((inner - a) * (b - a), 1) / max(np.sum((b - a) ** 2), 1e-12),
+                                                        0, 1)[:, None] * (b - a))).T)
+                    for a, b in zip(seg_a, seg_b)], axis=0)
+        assert np.all(d <= 2 * cfg.subgoal_clearance + 1e-6)
+        assert np.mean(c >= cfg.subgoal_clearance - 1e-6) > 0.9
+        steps = np.hypot(*np.diff(np.vstack([every[:1], kp]), axis=0).T)
+        assert np.all(steps <= cfg.subgoal_spacing + 4 * cfg.subgoal_clearance + 1e-6)
+        assert len(kp) >= len(every) - 1
+    assert checked
 
 
 def test_summary_confidence_intervals():
@@ -199,3 +212,25 @@ def test_random_scenario_passable_boxes_leave_a_short_way_round():
         assert len(sc.unknown_boxes) == 3 and true <= 1.15 * known + 1e-9
     with pytest.raises(InputError, match="max_detour"):
         random_scenario(gm, 0, max_detour=-1.0)
+
+
+def test_offset_points_moves_corner_key_points_off_the_walls():
+    from ghho_jax.fusion import offset_points
+    from ghho_jax.geometry import clearance_field, sample_field
+    from ghho_jax.maps.gridmap import GridMap
+
+    occ = np.zeros((10, 10), bool)
+    occ[4:6, 4:6] = True                               # a 2 x 2 block, corners at 4 and 6
+    gm = GridMap(occ, resolution=0.5)
+    corner = np.array([[2.0, 2.0], [3.0, 3.0], [0.6, 4.5]])   # block corner, block corner, open
+    out = offset_points(gm, corner, 0.4)
+    field = clearance_field(occ, 4) * 0.5
+    c = sample_field(field, 4, gm.to_grid(out))
+    assert np.all(c >= 0.4 - 1e-9)
+    assert np.all(np.hypot(*(out - corner).T) <= 0.8 + 1e-9)
+    # a point that already has the clearance stays where it is
+    assert np.allclose(offset_points(gm, out, 0.4), out)
+    # to the NEAREST such point: a corner point moves by the clearance itself (one search step)
+    moved = np.hypot(*(out[:2] - corner[:2]).T)
+    assert np.all(moved <= 0.4 + 0.5 / 8 + 1e-9) and np.all(moved >= 0.4 - 0.5 / 8)
+    assert np.allclose(out[2], corner[2]) or sample_field(field, 4, gm.to_grid(corner[2:]))[0] < 0.4

@@ -81,6 +81,27 @@ weight turned negative and the robot fled along the border until "stuck".
 * ``subgoal_merge`` = 2: a GHHO key point closer than 2 x ``subgoal_radius`` to the previous kept
   one is not made a subgoal (:func:`ghho_jax.fusion.subgoals_from_path`; fine-grid waypoint paths
   had key points inside the switching radius and the robot looped around them).
+* ``admissible_omega = False`` (session 3): Eq. (19)'s bound on ``w`` is dropped. Turning on
+  the spot never moves a disc robot's footprint, but the bound ``|w| <= sqrt(2 dist b_w)`` allowed
+  only ``|w| <= 0.07`` rad/s once the robot had come within ~1 mm of the admissibility boundary
+  next to a wall; it could then neither drive (every forward rollout inadmissible) nor turn
+  away, and stalled for good (diagnosed on random paper-50 scenarios: the robot wedged between a
+  wall and an unknown box turned at 0.035 rad/s for the rest of the episode).
+* ``subgoal_clearance`` = 0.45 m: a key point with less known-map clearance moves to the nearest
+  point that has it (:func:`ghho_jax.fusion.offset_points`). Any-angle key points lie ON obstacle
+  corners and the heading term pulled the robot into the pocket next to the corner.
+* ``subgoal_spacing`` = 1 m: long legs of the key-point polyline get evenly spaced intermediate
+  subgoals (then moved off the walls like the key points), so the heading target stays near the
+  route when a leg runs along a wall or an unknown box pushes the robot off it.
+* ``subgoal_skip_blocked``: a subgoal whose clearance to the known map and the sensed boxes is
+  below the robot radius (a sensed box covers it) is dropped (never the goal).
+Measured on 64 random static paper-50 scenarios (3 passable unknown boxes, QBot 2e, the any-angle
+optimum as the global path, so that only the local planner differs): the fixes of session 2 alone
+reached the goal in 29/64; each of these changed it by at most a few scenarios, together 37/64
+(41-45/64 with the dynamic weighting off or restricted to concave pockets, ``trap_concave``: within
+the noise of 64 scenarios, so the paper's rule stays; replanning variant 60/64). Most remaining failures are unknown boxes that close a 1-cell corridor
+of the route; the way round runs through another corridor, out of any local planner's reach
+(docs/benchmarks.md).
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -173,6 +194,11 @@ class DWAConfig:
     subgoal_pass_radius: float = 2.0  # "visible": a subgoal passed within this distance is done
     subgoal_merge: float = 0.0        # key points closer than this x subgoal_radius to the previous
     #                                   kept one are dropped (navigation fix; the goal is kept)
+    subgoal_clearance: float = 0.0    # key points with less known-map clearance (m) move to the
+    #                                   nearest point that has it (navigation fix; 0 = off)
+    subgoal_skip_blocked: bool = False  # drop a subgoal covered by a sensed box (navigation fix)
+    subgoal_spacing: float = 0.0      # legs of the key-point polyline longer than this (m) get
+    #                                   evenly spaced intermediate subgoals (navigation fix; 0 = off)
     subgoal_radius: float = 1.0
     goal_tolerance: float = 0.5
     stuck_time: float = 20.0
@@ -228,7 +254,7 @@ class DWAConfig:
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
-                  "subgoal_merge"):
+                  "subgoal_merge", "subgoal_clearance", "subgoal_spacing"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))
@@ -273,7 +299,8 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 
 #: Navigation fixes beyond the paper (module docstring), on by default for the improved variant.
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
-                 trap_ignore_border=True, subgoal_merge=2.0)
+                 trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
+                 subgoal_clearance=0.45, subgoal_spacing=1.0, subgoal_skip_blocked=True)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 

@@ -138,6 +138,12 @@ def advance_subgoal(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoa
         passed = (k < n_sub) & (d < cfg.subgoal_pass_radius) & (
             jnp.dot(pose[:2] - cur, nxt - cur) > 0)
         k_new = jnp.maximum(jnp.maximum(k_new, far), k + passed.astype(jnp.int32))
+    if cfg.subgoal_skip_blocked:
+        # a subgoal the robot cannot stand on (clearance to the known map and the sensed boxes
+        # below its radius: a sensed box covers it) is dropped; the goal never is
+        tgt = _target(subgoals, n_sub, goal, k_new)
+        blocked = static_clearance_xy(world, tgt[0], tgt[1], sensed) < cfg.radius
+        k_new = k_new + ((k_new < n_sub) & blocked).astype(jnp.int32)
     return k_new
 
 
