@@ -15,6 +15,8 @@ Phases, timed apart (``block_until_ready`` inside the library before every clock
   (``fusion._run_dwa``, early exit when every episode has ended), compile time apart: the first
   call compiles, the second (same shapes, same inputs) is timed.
 
+The episodes keep no traces (``fusion._run_dwa(traces=False)``): the per-episode flags and step
+counts only, so device memory is O(C) and nothing of size ``(C, max_steps)`` is copied back.
 ``--chunk C`` splits the episode batch into chunks of C scenarios (device memory: the traces are
 ``(C, max_steps)`` per field). Reports episodes/s and robot-control-steps/s (executed steps of
 still-running episodes) and writes ``--json``. The device kind is printed with every figure.
@@ -51,6 +53,7 @@ def main(argv=None) -> int:
                     help="draw only K distinct scenarios; episode i runs scenario i mod K with seed "
                          "i (host-side drawing and world building stay O(K); 0: all distinct)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--verbose", action="store_true", help="print the time of every chunk and phase")
     args = ap.parse_args(argv)
 
     import jax
@@ -109,21 +112,28 @@ def main(argv=None) -> int:
     subgoals, n_sub = _pad_subgoals(subgoal_list)
     max_steps = args.max_steps or default_max_steps(scenarios[0], config)
     chunk = args.chunk or args.n
+    if args.verbose:
+        print(f"[subgoals] ready; max_steps {max_steps}", flush=True)
     t0 = time.perf_counter()
     # the K distinct worlds stacked once; a chunk's worlds are gathered from them by index
     stacked = stack_worlds([world_for(sc) for sc in distinct])
     out["worlds_s"] = time.perf_counter() - t0
+    if args.verbose:
+        print(f"[worlds] {k_distinct} built and stacked in {out['worlds_s']:.1f} s", flush=True)
 
     def worlds_of(a, b):
         idx = np.arange(a, b) % k_distinct
         return jax.tree_util.tree_map(lambda x: x[idx], stacked)
 
     def run_all():
+        t_start = time.perf_counter()
         res = {"reached": [], "collision": [], "stuck": [], "steps": []}
         for a in range(0, args.n, chunk):
             b = min(a + chunk, args.n)
             o = _run_dwa(config, worlds_of(a, b), starts[a:b], goals[a:b], subgoals[a:b],
-                         n_sub[a:b], max_steps, devices=args.devices)
+                         n_sub[a:b], max_steps, devices=args.devices, traces=False)
+            if args.verbose:
+                print(f"  chunk {a}:{b} {time.perf_counter() - t_start:.1f} s", flush=True)
             for k in res:
                 res[k].append(o[k])
         return {k: np.concatenate(v) for k, v in res.items()}

@@ -135,7 +135,8 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
     n_moving = args.moving if with_moving else 0
     detour = args.max_detour if passable else None
     rows = []
-    for spec in SUITE_MAPS[: args.suite_maps]:
+    maps = args.suite_map_names or SUITE_MAPS[: args.suite_maps]
+    for spec in maps:
         gm = load_map(spec)
         seeds = list(range(args.suite_seed, args.suite_seed + args.suite_n))
         t0 = time.perf_counter()
@@ -179,6 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=5, help="GHHO seeds per named scenario")
     ap.add_argument("--suite-n", type=int, default=1000, help="random scenarios per map")
     ap.add_argument("--suite-maps", type=int, default=3)
+    ap.add_argument("--suite-map-names", default=None,
+                    help="comma list of suite maps (names or paths), instead of the first --suite-maps "
+                         "of paper-50, room-32-32-4, random-32-32-10")
     ap.add_argument("--suite-seed", type=int, default=10_000)
     ap.add_argument("--suites", default="static,dynamic,blocking",
                     help="comma list of random suites: static (passable unknown boxes), dynamic "
@@ -201,6 +205,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     args.planners = [p for p in args.planners.split(",") if p]
+    args.suite_map_names = [m for m in (args.suite_map_names or "").split(",") if m]
+    for m in args.suite_map_names:
+        load_map(m)                      # a bad name fails here, before any suite runs
     args.global_config = json.loads(args.global_config) if args.global_config else {}
     if args.quick:
         args.seeds, args.suite_n, args.suite_maps = 2, 8, 1

@@ -330,25 +330,27 @@ def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int, wor
 
 # --------------------------------------------------------------------------- DWA episodes
 def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: int | None = None,
-             device_batch: int | None = None):
+             device_batch: int | None = None, traces: bool = True):
     """``dwa.run_episodes`` (same checks, same jitted episode function), sharded over devices by
     :func:`ghho_jax.planners.common.sharded_call` (a shared world is replicated, a stacked one
-    sharded with the episodes)."""
+    sharded with the episodes). ``traces=False``: the per-episode flags and steps only (no
+    ``(B, max_steps)`` trace buffers on the device or copies to the host)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
     from ghho_jax.planners.common import sharded_call
 
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts, goals, subgoals, n_sub, max_steps,
                                                   batch=True)
     wb = wd.field.ndim == 3
-    fn = _episode_fn(cfg, ms, True, wb)
+    fn = _episode_fn(cfg, ms, True, wb, traces)
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen,
             **({"world": wd} if wb else {})}
     (res, tr), _, _ = sharded_call(
-        ("dwa", cfg, ms, wb),
+        ("dwa", cfg, ms, wb, traces),
         lambda r, w: fn(r["world"] if wb else w, r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
                         r["sensed"]),
         rows, () if wb else wd, devices=devices, device_batch=device_batch)
-    out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
+    out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")} \
+        if traces else {}
     out.update(reached=np.array(res.reached), collision=np.array(res.collision),
                stuck=np.array(res.stuck), steps=np.array(res.steps))
     return out

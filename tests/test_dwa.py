@@ -473,3 +473,30 @@ def test_subgoal_covered_by_a_sensed_box_is_skipped():
     cfg = default_config("qbot2e", subgoal_skip_blocked=True, subgoal_switch="radius")
     k = advance_subgoal(cfg, w, pose, jnp.array([True]), subgoals, jnp.asarray(0), jnp.array([30.0, CY]), k0)
     assert int(k) == 0
+
+
+def test_results_only_episodes_equal_traced_ones():
+    """fusion._run_dwa(traces=False) (the speed benchmark's mode: no (B, max_steps) buffers)
+    gives the same per-episode flags and step counts as the traced run, and the traced early-exit
+    batch the same end (step count; position within float32 rounding of another fusion) as the
+    single-episode scan."""
+    from ghho_jax.fusion import _run_dwa
+
+    occ = empty()
+    occ[CY - 3:CY + 4, 25] = True
+    w = world_of(occ)
+    cfg = default_config("qbot2e")
+    starts = np.array([[5.0, CY + 0.5, 0.0, 0.0, 0.0], [5.0, CY - 6.0, 0.3, 0.0, 0.0],
+                       [50.0, 10.0, 3.0, 0.0, 0.0]], np.float32)
+    goals = np.array([[45.0, CY + 0.5], [45.0, CY + 6.0], [20.0, 40.0]], np.float32)
+    sub, n = np.zeros((3, 1, 2), np.float32), np.zeros(3, np.int32)
+    a = _run_dwa(cfg, w, starts, goals, sub, n, 900)
+    b = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False)
+    assert "x" in a and "x" not in b
+    for k in ("reached", "collision", "stuck", "steps"):
+        np.testing.assert_array_equal(a[k], b[k])
+    assert a["reached"].any()
+    res, tr = run_episode(cfg, w, starts[0], goals[0], max_steps=900)
+    last = int(res.steps) - 1
+    assert abs(float(tr.x[last]) - float(a["x"][0, last])) < 1e-2   # float32, other fusion
+    assert int(res.steps) == int(a["steps"][0])

@@ -262,8 +262,12 @@ EXIT_CHUNK = 64
 
 def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
                         n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
-                        world_batched: bool, chunk: int = EXIT_CHUNK) -> tuple[EpisodeResult, Traces]:
+                        world_batched: bool, chunk: int = EXIT_CHUNK,
+                        keep_traces: bool = True) -> tuple[EpisodeResult, Traces | None]:
     """A batch of B episodes (leading axis) that stops as soon as every episode has ended.
+
+    ``keep_traces=False`` (speed runs of many episodes) keeps no ``(B, max_steps)`` buffers and
+    returns ``None`` for the traces: the per-episode results are the same.
 
     The vmapped :func:`episode` scans all ``max_steps`` steps even when every robot has long
     reached its goal (navigation step limits are generous, ~4x a typical episode). Here the
@@ -284,7 +288,7 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
                                                         t0, sensed0)
     b = start.shape[0]
     f32 = jnp.float32
-    buf = Traces(*(jnp.zeros((b, length), dt) for dt in
+    buf = Traces(*(jnp.zeros((b, length if keep_traces else 0), dt) for dt in
                    (f32, f32, f32, f32, f32, f32, bool, f32, bool, bool, jnp.int32)))
 
     def run_chunk(w, st, g, sg, n, i):
@@ -295,6 +299,8 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
         i, state, tr_buf = carry
         state, tr = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(
             world, state, goal, subgoals, n_subgoals, i)
+        if not keep_traces:
+            return i + 1, state, tr_buf
         tr_buf = jax.tree_util.tree_map(
             lambda bb, t: lax.dynamic_update_slice_in_dim(bb, t.astype(bb.dtype), i * chunk, axis=1),
             tr_buf, tr)
@@ -305,6 +311,8 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
         return (i < n_chunks) & jnp.any(~state.done)
 
     done_chunks, final, tr = lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), init, buf))
+    if not keep_traces:
+        return finish(final, t0), None
     ran = (jnp.arange(length) < done_chunks * chunk)[None, :]
 
     def fill(a, last):
@@ -324,12 +332,13 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
 
 
 @functools.lru_cache(maxsize=64)
-def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool) -> Any:
+def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool,
+                keep_traces: bool = True) -> Any:
     """jit of one episode, or of a batch (``batched``: :func:`episodes_early_exit`)."""
     if batched:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episodes_early_exit(config, world, start, goal, subgoals, n_subgoals, max_steps,
-                                       t0, sensed0, world_batched)
+                                       t0, sensed0, world_batched, keep_traces=keep_traces)
     else:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episode(config, world, start, goal, subgoals, n_subgoals, max_steps, t0, sensed0)
