@@ -196,7 +196,8 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
     return np.asarray(kept)
 
 
-_OFFSETS: dict[Any, Any] = {}
+#: the clearance field of the last map offset_points saw: (occupancy array, resolution, field in m)
+_OFFSET_FIELD: list[Any] = [None, None, None]
 
 
 def offset_points(grid_map, pts_m: np.ndarray, clearance: float, *, search: float | None = None,
@@ -216,11 +217,9 @@ def offset_points(grid_map, pts_m: np.ndarray, clearance: float, *, search: floa
     if len(pts_m) == 0:
         return pts_m
     res = grid_map.resolution
-    key = (id(grid_map.occupancy), grid_map.occupancy.shape)
-    if key not in _OFFSETS or _OFFSETS[key][0] is not grid_map.occupancy:
-        _OFFSETS.clear()
-        _OFFSETS[key] = (grid_map.occupancy, clearance_field(grid_map.occupancy, 4) * res)
-    field = _OFFSETS[key][1]
+    if _OFFSET_FIELD[0] is not grid_map.occupancy or _OFFSET_FIELD[1] != res:
+        _OFFSET_FIELD[:] = [grid_map.occupancy, res, clearance_field(grid_map.occupancy, 4) * res]
+    field = _OFFSET_FIELD[2]
     search = 2.0 * clearance if search is None else search
     step = res / 8.0 if step is None else step
     radii = np.arange(step, search + 1e-9, step)
