@@ -11,7 +11,8 @@ episodes; one compilation). After each chunk, for every episode still running:
   the exact segment test on the known + sensed map inflated by the robot radius; a blocked route,
   or no progress toward the goal of ``stuck_progress`` within ``stuck_time`` (the DWA config's
   values), triggers a GHHO replan from the robot's current cell on the known + sensed map (at most
-  ``max_replans`` times; after that a stuck episode ends as stuck);
+  ``max_replans`` = 12 times, each with another GHHO seed; after that a stuck episode ends as
+  stuck; 200 static paper-50 scenarios: 194/200 reached with 5 replans, 196/200 with 12);
 * the next chunk resumes from the last pose and velocity. Scenario time carries over: the moving
   discs' phases are advanced by the elapsed time, so they are where they would have been.
 
@@ -61,7 +62,7 @@ def _nearest_free(occ: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | N
 def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, goals: np.ndarray,
                    subgoal_list: list[np.ndarray | None], max_steps: int, *, seeds: Sequence[int],
                    global_config: dict[str, Any] | None, global_algo: str | None = None,
-                   chunk_s: float = 10.0, max_replans: int = 5, devices: int | None = None,
+                   chunk_s: float = 10.0, max_replans: int = 12, devices: int | None = None,
                    device_batch: int | None = None) -> dict[str, np.ndarray]:
     """Run the replanning episodes; returns the same dict of (B, max_steps) traces and (B,) flags as
     the plain DWA run, plus ``replans`` (B,). ``devices`` (default: all JAX sees) and
