@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     import jax
 
     from ghho_jax.fusion import (_pad_subgoals, _run_dwa, _start_pose, default_max_steps, dwa_config,
-                                 plan_scenarios, subgoals_from_path, world_for)
+                                 obstacle_slots, plan_scenarios, subgoals_from_path, world_for)
     from ghho_jax.dwa import stack_worlds
     from ghho_jax.maps import load_map
     from ghho_jax.reference import anyangle
@@ -116,7 +116,8 @@ def main(argv=None) -> int:
         print(f"[subgoals] ready; max_steps {max_steps}", flush=True)
     t0 = time.perf_counter()
     # the K distinct worlds stacked once; a chunk's worlds are gathered from them by index
-    stacked = stack_worlds([world_for(sc) for sc in distinct])
+    slots = obstacle_slots(distinct)
+    stacked = stack_worlds([world_for(sc, **slots) for sc in distinct])
     out["worlds_s"] = time.perf_counter() - t0
     if args.verbose:
         print(f"[worlds] {k_distinct} built and stacked in {out['worlds_s']:.1f} s", flush=True)

@@ -105,6 +105,16 @@ def world_for(scenario: Scenario, *, max_unknown: int = MAX_UNKNOWN, max_moving:
     return make_world(gm, moving=mov_m, **kwargs)
 
 
+def obstacle_slots(scenarios: Sequence[Scenario]) -> dict[str, int]:
+    """``world_for`` slot counts that fit every scenario of a batch (at least 1 each): the largest
+    numbers of unknown boxes and moving obstacles. Padded slots are masked out exactly (distance
+    ``BIG``), so the counts change the cost of a step, not its result; every slot costs a distance
+    evaluation at every rollout and ray point."""
+    nu = max([len(np.asarray(sc.unknown_boxes).reshape(-1, 4)) for sc in scenarios] + [1])
+    nm = max([len(np.asarray(sc.moving).reshape(-1, 7)) for sc in scenarios] + [1])
+    return {"max_unknown": nu, "max_moving": nm}
+
+
 def default_max_steps(scenario: Scenario, config) -> int:
     """A generous step limit: 4x the time to drive the map's half perimeter at v_max, >= 60 s."""
     gm = scenario.grid_map
@@ -332,14 +342,25 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
              device_batch: int | None = None, traces: bool = True):
     """``dwa.run_episodes`` (same checks, same jitted episode function), sharded over devices by
     :func:`ghho_jax.planners.common.sharded_call` (a shared world is replicated, a stacked one
-    sharded with the episodes). ``traces=False``: the per-episode flags and steps only (no
-    ``(B, max_steps)`` trace buffers on the device or copies to the host)."""
+    sharded with the episodes). ``traces=False``: the per-episode flags and steps only, computed
+    by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace buffers; ended episodes are
+    dropped from the batch every 512 steps)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
     from ghho_jax.planners.common import sharded_call
 
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts, goals, subgoals, n_sub, max_steps,
                                                   batch=True)
     wb = wd.field.ndim == 3
+    if not traces:
+        from ghho_jax.dwa.episode import episodes_compacting
+
+        def run(fn, rows, shared):
+            return sharded_call(("dwa-segment", cfg, ms, wb), fn, rows, shared, devices=devices,
+                                device_batch=device_batch)[0]
+
+        res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, wb, run=run)
+        return {"reached": np.array(res.reached), "collision": np.array(res.collision),
+                "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
     fn = _episode_fn(cfg, ms, True, wb, traces)
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen,
             **({"world": wd} if wb else {})}
@@ -459,12 +480,13 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
             else:
                 reasons[i] = f"global planner failed: {p.reason}"
     shared = all(sc is first for sc in scenarios)
+    slots = obstacle_slots(scenarios)
     if shared:
-        world = world_for(first)
+        world = world_for(first, **slots)
     else:
         from ghho_jax.dwa import stack_worlds
 
-        world = stack_worlds([world_for(sc) for sc in scenarios])
+        world = stack_worlds([world_for(sc, **slots) for sc in scenarios])
     if planner in ("hho", "ghho"):
         paths_m = [sc.grid_map.to_world(p.path) if p.success else None for sc, p in zip(scenarios, plans)]
         fallback = [np.stack([sc.grid_map.to_world(np.asarray(sc.start, float) + 0.5)] * 2) for sc in scenarios]

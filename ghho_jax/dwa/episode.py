@@ -332,6 +332,102 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
 
 
 @functools.lru_cache(maxsize=64)
+def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, world_batched: bool) -> Any:
+    """jit: advance a batch of :class:`EpisodeState` by at most ``seg_chunks`` chunks of
+    :data:`EXIT_CHUNK` steps, starting at chunk ``c0`` (a traced scalar: every episode of the
+    batch has run the same steps), stopping early when every episode has ended. No traces.
+
+    Signature ``fn(world, state, goal, subgoals, n_subgoals, c0) -> state``."""
+    chunk = int(max(1, min(EXIT_CHUNK, max_steps)))
+    n_total = -(-max_steps // chunk)
+    w_axis = 0 if world_batched else None
+
+    def run_chunk(w, st, g, sg, n, i):
+        step = step_fn(config, w, g, sg, n, max_steps)
+        st, _ = lax.scan(step, st, i * chunk + jnp.arange(chunk, dtype=jnp.int32))
+        return st
+
+    def fn(world, state, goal, subgoals, n_subgoals, c0):
+        stop = jnp.minimum(c0 + seg_chunks, n_total)
+
+        def body(carry):
+            i, st = carry
+            st = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(world, st, goal, subgoals,
+                                                                          n_subgoals, i)
+            return i + 1, st
+
+        def cond(carry):
+            i, st = carry
+            return (i < stop) & jnp.any(~st.done)
+
+        return lax.while_loop(cond, body, (c0, state))[1]
+
+    return jax.jit(fn)
+
+
+@functools.lru_cache(maxsize=64)
+def _initial_fn(config: DWAConfig, world_batched: bool) -> Any:
+    w_axis = 0 if world_batched else None
+    return jax.jit(jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
+                            in_axes=(w_axis, 0, 0, 0, 0, 0, 0)))
+
+
+def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
+                        n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
+                        world_batched: bool, *, seg_chunks: int = 8,
+                        run: Any = None) -> EpisodeResult:
+    """The results of :func:`episodes_early_exit` without traces, computed in segments of
+    ``seg_chunks * EXIT_CHUNK`` steps; between segments the episodes that have ended are dropped
+    from the batch (host side), so a few long episodes no longer keep the whole batch stepping.
+    The running ones are padded (by repeating one) to a power of two, so there are at most
+    ~log2(B) compiled widths. The state, step function and step indices are those of
+    :func:`episodes_early_exit`, so the results are the same.
+
+    ``run(fn, rows, shared)`` executes ``fn(rows, shared)`` on a batch of rows (default: on the
+    default device; :func:`ghho_jax.fusion._run_dwa` passes a sharded runner). Host-side NumPy
+    results (an :class:`EpisodeResult` of arrays)."""
+    if run is None:
+        def run(fn, rows, shared):
+            return jax.tree_util.tree_map(np.asarray, fn(rows, shared))
+    b = int(np.shape(start)[0])
+    state = jax.tree_util.tree_map(np.array, _initial_fn(config, world_batched)(
+        world, start, goal, subgoals, n_subgoals, t0, sensed0))
+    seg = _segment_fn(config, max_steps, int(seg_chunks), world_batched)
+    chunk = int(max(1, min(EXIT_CHUNK, max_steps)))
+    n_total = -(-max_steps // chunk)
+    goal, subgoals, n_subgoals = np.asarray(goal), np.asarray(subgoals), np.asarray(n_subgoals)
+    wnp = jax.tree_util.tree_map(np.asarray, world) if world_batched else world
+    active = np.nonzero(~state.done)[0]
+    c0 = 0
+    while len(active) and c0 < n_total:
+        width = 1 << int(math.ceil(math.log2(len(active))))
+        idx = np.concatenate([active, np.full(width - len(active), active[-1])])
+        rows = {"state": jax.tree_util.tree_map(lambda a: a[idx], state), "goal": goal[idx],
+                "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": np.full(width, c0, np.int32)}
+        if world_batched:
+            rows["world"] = jax.tree_util.tree_map(lambda a: a[idx], wnp)
+        new = run(lambda r, w: seg(r["world"] if world_batched else w, r["state"], r["goal"],
+                                   r["subgoals"], r["n"], r["c0"][0]),
+                  rows, () if world_batched else world)
+        n_act = len(active)
+        state = jax.tree_util.tree_map(
+            lambda a, v: _scatter(a, active, np.asarray(v)[:n_act]), state, new)
+        c0 += int(seg_chunks)
+        active = active[~state.done[active]]
+    return EpisodeResult(
+        reached=state.reached, collision=state.collision, contact=state.contact,
+        stuck=state.stuck, time_to_goal=state.t_goal - np.asarray(t0, np.float32),
+        path_length=state.length, sum_abs_dtheta=state.sum_dth, max_abs_w=state.max_w,
+        max_abs_dw=state.max_dw, min_clearance=state.min_clear, steps=state.steps)
+
+
+def _scatter(a: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
+    a = a.copy()
+    a[idx] = v
+    return a
+
+
+@functools.lru_cache(maxsize=64)
 def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool,
                 keep_traces: bool = True) -> Any:
     """jit of one episode, or of a batch (``batched``: :func:`episodes_early_exit`)."""
