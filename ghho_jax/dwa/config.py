@@ -93,8 +93,10 @@ weight turned negative and the robot fled along the border until "stuck".
 * ``subgoal_spacing`` = 1 m: long legs of the key-point polyline get evenly spaced intermediate
   subgoals (then moved off the walls like the key points), so the heading target stays near the
   route when a leg runs along a wall or an unknown box pushes the robot off it.
-* ``subgoal_skip_blocked``: a subgoal whose clearance to the known map and the sensed boxes is
-  below the robot radius (a sensed box covers it) is dropped (never the goal).
+* ``subgoal_skip_blocked`` (an option, OFF in ``NAV_FIXES``): a subgoal whose clearance to the
+  known map and the sensed boxes is below the robot radius (a sensed box covers it) is dropped
+  (never the goal). No gain on 64 random scenarios (60 vs 61 with replanning, 42 vs 43 without),
+  and with it the named dynamic-1 ended stuck.
 Measured on 64 random static paper-50 scenarios (3 passable unknown boxes, QBot 2e, the any-angle
 optimum as the global path, so that only the local planner differs): the fixes of session 2 alone
 reached the goal in 29/64; each of these changed it by at most a few scenarios, together 37/64
@@ -300,7 +302,7 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 #: Navigation fixes beyond the paper (module docstring), on by default for the improved variant.
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
-                 subgoal_clearance=0.45, subgoal_spacing=1.0, subgoal_skip_blocked=True)
+                 subgoal_clearance=0.45, subgoal_spacing=1.0)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 
