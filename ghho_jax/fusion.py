@@ -237,16 +237,13 @@ def offset_points(grid_map, pts_m: np.ndarray, clearance: float, *, search: floa
     ring = np.concatenate([[[0.0, 0.0]], (radii[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
                                            [None]).reshape(-1, 2)])
     dist = np.hypot(ring[:, 0], ring[:, 1])
-    out = pts_m.copy()
-    for i, p in enumerate(pts_m):
-        cand = p[None, :] + ring
-        c = sample_field(field, 4, grid_map.to_grid(cand))
-        if c[0] >= clearance:
-            continue
-        ok = c >= clearance
-        j = int(np.argmin(np.where(ok, dist, np.inf))) if ok.any() else int(np.argmax(c))
-        out[i] = cand[j]
-    return out
+    cand = pts_m[:, None, :] + ring[None, :, :]                          # (P, R, 2)
+    c = sample_field(field, 4, grid_map.to_grid(cand))                    # (P, R)
+    ok = c >= clearance
+    best = np.where(ok.any(axis=1), np.argmin(np.where(ok, dist[None], np.inf), axis=1),
+                    np.argmax(c, axis=1))
+    moved = cand[np.arange(len(pts_m)), best]
+    return np.where(ok[:, :1], pts_m, moved)        # ring[0] is the point itself: kept if it clears
 
 
 def _pad_subgoals(subgoal_list: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
@@ -361,16 +358,15 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
         res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, wb, run=run)
         return {"reached": np.array(res.reached), "collision": np.array(res.collision),
                 "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
-    fn = _episode_fn(cfg, ms, True, wb, traces)
+    fn = _episode_fn(cfg, ms, True, wb)
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen,
             **({"world": wd} if wb else {})}
     (res, tr), _, _ = sharded_call(
-        ("dwa", cfg, ms, wb, traces),
+        ("dwa", cfg, ms, wb),
         lambda r, w: fn(r["world"] if wb else w, r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
                         r["sensed"]),
         rows, () if wb else wd, devices=devices, device_batch=device_batch)
-    out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")} \
-        if traces else {}
+    out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
     out.update(reached=np.array(res.reached), collision=np.array(res.collision),
                stuck=np.array(res.stuck), steps=np.array(res.steps))
     return out

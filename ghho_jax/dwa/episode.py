@@ -260,14 +260,31 @@ def finish(final: EpisodeState, t0: Any) -> EpisodeResult:
 EXIT_CHUNK = 64
 
 
+def _chunks(max_steps: int, chunk: int = EXIT_CHUNK) -> tuple[int, int]:
+    """(steps per chunk, number of chunks) of a ``max_steps`` episode run in chunks."""
+    chunk = int(max(1, min(chunk, max_steps)))
+    return chunk, -(-max_steps // chunk)
+
+
+def _chunk_runner(config: DWAConfig, max_steps: int, chunk: int) -> Any:
+    """``run(world, state, goal, subgoals, n, i) -> (state, traces)``: chunk ``i`` of one episode."""
+    def run_chunk(w, st, g, sg, n, i):
+        step = step_fn(config, w, g, sg, n, max_steps)
+        return lax.scan(step, st, i * chunk + jnp.arange(chunk, dtype=jnp.int32))
+
+    return run_chunk
+
+
+def _batched_initial(config: DWAConfig, world_batched: bool) -> Any:
+    """:func:`initial_state` vmapped over a batch of episodes (and of worlds when ``world_batched``)."""
+    return jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
+                    in_axes=(0 if world_batched else None, 0, 0, 0, 0, 0, 0))
+
+
 def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
                         n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
-                        world_batched: bool, chunk: int = EXIT_CHUNK,
-                        keep_traces: bool = True) -> tuple[EpisodeResult, Traces | None]:
+                        world_batched: bool, chunk: int = EXIT_CHUNK) -> tuple[EpisodeResult, Traces]:
     """A batch of B episodes (leading axis) that stops as soon as every episode has ended.
-
-    ``keep_traces=False`` (speed runs of many episodes) keeps no ``(B, max_steps)`` buffers and
-    returns ``None`` for the traces: the per-episode results are the same.
 
     The vmapped :func:`episode` scans all ``max_steps`` steps even when every robot has long
     reached its goal (navigation step limits are generous, ~4x a typical episode). Here the
@@ -279,28 +296,20 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
     clearance is that of the final pose). The results equal :func:`episode`'s (positions, speeds,
     flags bit for bit; the clearance values up to float32 rounding, ~1e-6 m: XLA fuses the
     vmapped chunk differently)."""
-    chunk = int(max(1, min(chunk, max_steps)))
-    n_chunks = -(-max_steps // chunk)
+    chunk, n_chunks = _chunks(max_steps, chunk)
     length = n_chunks * chunk
     w_axis = 0 if world_batched else None
-    init = jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
-                    in_axes=(w_axis, 0, 0, 0, 0, 0, 0))(world, start, goal, subgoals, n_subgoals,
-                                                        t0, sensed0)
+    init = _batched_initial(config, world_batched)(world, start, goal, subgoals, n_subgoals, t0, sensed0)
     b = start.shape[0]
     f32 = jnp.float32
-    buf = Traces(*(jnp.zeros((b, length if keep_traces else 0), dt) for dt in
+    buf = Traces(*(jnp.zeros((b, length), dt) for dt in
                    (f32, f32, f32, f32, f32, f32, bool, f32, bool, bool, jnp.int32)))
-
-    def run_chunk(w, st, g, sg, n, i):
-        step = step_fn(config, w, g, sg, n, max_steps)
-        return lax.scan(step, st, i * chunk + jnp.arange(chunk, dtype=jnp.int32))
+    run_chunk = _chunk_runner(config, max_steps, chunk)
 
     def body(carry):
         i, state, tr_buf = carry
         state, tr = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(
             world, state, goal, subgoals, n_subgoals, i)
-        if not keep_traces:
-            return i + 1, state, tr_buf
         tr_buf = jax.tree_util.tree_map(
             lambda bb, t: lax.dynamic_update_slice_in_dim(bb, t.astype(bb.dtype), i * chunk, axis=1),
             tr_buf, tr)
@@ -311,8 +320,6 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
         return (i < n_chunks) & jnp.any(~state.done)
 
     done_chunks, final, tr = lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), init, buf))
-    if not keep_traces:
-        return finish(final, t0), None
     ran = (jnp.arange(length) < done_chunks * chunk)[None, :]
 
     def fill(a, last):
@@ -338,22 +345,17 @@ def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, world_batche
     batch has run the same steps), stopping early when every episode has ended. No traces.
 
     Signature ``fn(world, state, goal, subgoals, n_subgoals, c0) -> state``."""
-    chunk = int(max(1, min(EXIT_CHUNK, max_steps)))
-    n_total = -(-max_steps // chunk)
+    chunk, n_total = _chunks(max_steps)
     w_axis = 0 if world_batched else None
-
-    def run_chunk(w, st, g, sg, n, i):
-        step = step_fn(config, w, g, sg, n, max_steps)
-        st, _ = lax.scan(step, st, i * chunk + jnp.arange(chunk, dtype=jnp.int32))
-        return st
+    run_chunk = _chunk_runner(config, max_steps, chunk)
 
     def fn(world, state, goal, subgoals, n_subgoals, c0):
         stop = jnp.minimum(c0 + seg_chunks, n_total)
 
         def body(carry):
             i, st = carry
-            st = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(world, st, goal, subgoals,
-                                                                          n_subgoals, i)
+            st, _ = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(world, st, goal, subgoals,
+                                                                             n_subgoals, i)
             return i + 1, st
 
         def cond(carry):
@@ -367,9 +369,7 @@ def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, world_batche
 
 @functools.lru_cache(maxsize=64)
 def _initial_fn(config: DWAConfig, world_batched: bool) -> Any:
-    w_axis = 0 if world_batched else None
-    return jax.jit(jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
-                            in_axes=(w_axis, 0, 0, 0, 0, 0, 0)))
+    return jax.jit(_batched_initial(config, world_batched))
 
 
 def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
@@ -389,12 +389,10 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
     if run is None:
         def run(fn, rows, shared):
             return jax.tree_util.tree_map(np.asarray, fn(rows, shared))
-    b = int(np.shape(start)[0])
     state = jax.tree_util.tree_map(np.array, _initial_fn(config, world_batched)(
         world, start, goal, subgoals, n_subgoals, t0, sensed0))
     seg = _segment_fn(config, max_steps, int(seg_chunks), world_batched)
-    chunk = int(max(1, min(EXIT_CHUNK, max_steps)))
-    n_total = -(-max_steps // chunk)
+    _, n_total = _chunks(max_steps)
     goal, subgoals, n_subgoals = np.asarray(goal), np.asarray(subgoals), np.asarray(n_subgoals)
     wnp = jax.tree_util.tree_map(np.asarray, world) if world_batched else world
     active = np.nonzero(~state.done)[0]
@@ -414,11 +412,7 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
             lambda a, v: _scatter(a, active, np.asarray(v)[:n_act]), state, new)
         c0 += int(seg_chunks)
         active = active[~state.done[active]]
-    return EpisodeResult(
-        reached=state.reached, collision=state.collision, contact=state.contact,
-        stuck=state.stuck, time_to_goal=state.t_goal - np.asarray(t0, np.float32),
-        path_length=state.length, sum_abs_dtheta=state.sum_dth, max_abs_w=state.max_w,
-        max_abs_dw=state.max_dw, min_clearance=state.min_clear, steps=state.steps)
+    return finish(state, np.asarray(t0, np.float32))
 
 
 def _scatter(a: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -428,13 +422,12 @@ def _scatter(a: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool,
-                keep_traces: bool = True) -> Any:
+def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool) -> Any:
     """jit of one episode, or of a batch (``batched``: :func:`episodes_early_exit`)."""
     if batched:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episodes_early_exit(config, world, start, goal, subgoals, n_subgoals, max_steps,
-                                       t0, sensed0, world_batched, keep_traces=keep_traces)
+                                       t0, sensed0, world_batched)
     else:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episode(config, world, start, goal, subgoals, n_subgoals, max_steps, t0, sensed0)
