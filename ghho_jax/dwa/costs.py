@@ -74,7 +74,8 @@ class Candidates(NamedTuple):
     end_x: Any       # (N,) rollout end position after K steps (m)
     end_y: Any       # (N,)
     end_theta: Any   # (N,) rollout end heading
-    gap: Any         # (N,) min(clearance - radius) along the rollout (m)
+    gap: Any         # (N,) min(clearance - radius) along the rollout (m); any value < 0 when a
+    #                  point is unsafe (planner: the first unsafe step's code)
     admissible: Any  # (N,) bool, Eq. (19)
 
 

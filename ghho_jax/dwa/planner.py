@@ -57,6 +57,9 @@ from ghho_jax.geometry import segment_free
 
 
 
+UNSAFE_CODE = 1.0e4   # > any rollout length in steps and any gap (m); see _dwa_step
+
+
 class StepInfo(NamedTuple):
     """What one control step decided and why (all jit-friendly arrays)."""
 
@@ -260,12 +263,26 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
     v, w = jnp.repeat(vs, nw), jnp.tile(ws, nv)
-    gap = jnp.min(gap_k, axis=1)
-    # Eq. (19): distance travelled before the first unsafe rollout point
-    unsafe = gap_k < 0
-    first = jnp.min(jnp.where(unsafe, jnp.arange(k_steps, dtype=jnp.int32), k_steps), axis=1)
+    # Eq. (19): distance travelled before the first unsafe rollout point. One reduction gives
+    # both that step and the smallest gap: unsafe steps k are encoded as k - UNSAFE_CODE (exact in
+    # float32), far below any gap, so the minimum is the first unsafe step when there is one and
+    # the smallest gap otherwise. (Two reductions made XLA's CPU backend recompute the whole
+    # clearance of every rollout point -- gather, interpolation, boxes, moving obstacles -- for
+    # the second one.) A rollout with an unsafe point keeps that code as its ``gap``: the
+    # clearance term clips it to 0, as it clipped the true (negative) minimum.
+    code = jnp.where(gap_k < 0, jnp.arange(k_steps, dtype=jnp.float32) - UNSAFE_CODE, gap_k)
+    gap = jnp.min(code, axis=1)
+    any_unsafe = gap < -0.5 * UNSAFE_CODE
+    first = jnp.where(any_unsafe, (gap + UNSAFE_CODE).astype(jnp.int32), k_steps)
     travelled = jnp.abs(v) * first.astype(jnp.float32) * cfg.dt
-    dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(gap_k[:, -1], 0.0))
+    # the end gap by its own lookups at the end points (the same values as gap_k[:, -1]): with
+    # gap_k read by this slice as well as by the reduction, XLA kept the per-obstacle distances of
+    # every rollout point as separate buffers instead of fusing them into the reduction
+    end_x, end_y = gx[:, -1:], gy[:, -1:]
+    end_gap = jnp.minimum(static_clearance_xy(world, end_x, end_y, sensed),
+                          moving_distance_xy(world, end_x, end_y, pred_x[:, None, -1:],
+                                             pred_y[:, None, -1:], seen))[:, 0] - cfg.radius
+    dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(end_gap, 0.0))
     dist = jnp.maximum(dist - cfg.brake_margin_steps * jnp.abs(v) * cfg.dt, 0.0)
     slack = dist - v * v / (2.0 * cfg.brake_v)            # >= 0 <=> v <= sqrt(2 dist b_v)
     if cfg.admissible_omega:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -62,8 +63,9 @@ class World(NamedTuple):
     box_valid: Any     # (U,) bool
     moving: Any        # (M, 9) float32 [sx, sy, ex, ey, speed, r, hx, hy, phase]
     moving_valid: Any  # (M,) bool
-    field_quad: Any = None  # ((Hs + 1) * (Ws + 1), 4) float32: the edge-padded field's bilinear
-    #                         corner quads (module docstring; None: built on the fly from ``field``)
+    field_quad: Any = None  # ((Hs + 1) * (Ws + 1) + 1, 4) float32: the edge-padded field's
+    #                         bilinear corner quads and a zero row (module docstring; None: built
+    #                         on the fly from ``field``)
 
     @property
     def max_unknown(self) -> int:
@@ -170,9 +172,10 @@ def to_grid(world: World, xy: Any) -> Any:
 
 
 def _corner_quads(padded: Any, xp: Any) -> Any:
-    """``(Hs + 2, Ws + 2)`` padded field -> ``((Hs + 1) * (Ws + 1), 4)`` bilinear corner quads."""
+    """``(Hs + 2, Ws + 2)`` padded field -> ``((Hs + 1) * (Ws + 1) + 1, 4)`` bilinear corner
+    quads; the last row is all zero (the clearance outside the map)."""
     q = xp.stack([padded[:-1, :-1], padded[:-1, 1:], padded[1:, :-1], padded[1:, 1:]], axis=-1)
-    return q.reshape(-1, 4)
+    return xp.concatenate([q.reshape(-1, 4), xp.zeros((1, 4), q.dtype)])
 
 
 def _quads(world: World) -> Any:
@@ -180,38 +183,84 @@ def _quads(world: World) -> Any:
     return _corner_quads(jnp.pad(world.field, 1, mode="edge"), jnp) if fq is None else fq
 
 
+def fenced(fn: Any) -> Any:
+    """``fn`` run as a computation of its own: its inputs and its outputs are buffers, not fused
+    into the surrounding code. ``fn`` maps arrays (the first an integer or float array) to an
+    array or a pytree of arrays; it must not close over traced values (pass them as arguments:
+    ``custom_vmap`` cannot lift closed-over tracers).
+
+    XLA's CPU backend fuses cheap elementwise producers into their consumers. Fused into a gather,
+    the whole index arithmetic ran inside the gather's scalar loop; a gather fused into its
+    consumer made that whole consumer a scalar loop (on the 1024-robot DWA benchmark the rollout
+    gather took 4.7 ms with the index arithmetic inside, 2.1 ms + 1.2 ms apart).
+    ``lax.optimization_barrier`` does not survive the CPU pipeline, but a conditional's branches are
+    separate computations: ``fn`` runs as the taken branch of a ``lax.cond`` on a predicate read
+    from the first argument that always holds but that XLA cannot fold (``(v | 1) != 0`` for its
+    first element's bits); the other branch returns zeros and differs, so the conditional is not
+    simplified away. Computing ``fn`` inside the branch (rather than passing a result through an
+    identity branch) writes the output once, with no copy. Under ``vmap`` the rule below runs
+    the vmapped ``fn`` under one such conditional (a batched predicate would turn it into a select,
+    which fuses again)."""
+
+    @jax.custom_batching.custom_vmap
+    def run(*args: Any) -> Any:
+        lead = jnp.reshape(args[0], (-1,))[:1]
+        if jnp.issubdtype(lead.dtype, jnp.floating):
+            lead = lax.bitcast_convert_type(lead.astype(jnp.float32), jnp.int32)
+        elif not jnp.issubdtype(lead.dtype, jnp.integer):
+            raise TypeError(f"fenced: the first argument must be an integer or float array, "
+                            f"got {lead.dtype}")
+
+        def zeros(*a: Any) -> Any:
+            return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                          jax.eval_shape(fn, *a))
+
+        return lax.cond((lead[0] | 1) != 0, fn, zeros, *args)
+
+    @run.def_vmap
+    def _rule(axis_size: int, in_batched: Any, *args: Any) -> Any:
+        axes = tuple(0 if jax.tree_util.tree_all(b) else None for b in in_batched)
+        out = fenced(jax.vmap(fn, in_axes=axes))(*args)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return run
+
+
 def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
     """Clearance (m) of the points ``(x, y)`` (same shapes) to the known map: the bilinear lookup
     of :func:`ghho_jax.geometry.sample_field` (same values up to float32 rounding), one quad
-    gather per point."""
+    gather per point; points outside the map read the all-zero last row of the quad table."""
     shape = jnp.shape(x)
-    # flat point arrays: one contiguous index vector for the gather whatever the caller's layout
-    x = jnp.reshape(x, (-1,))
-    y = jnp.reshape(y, (-1,))
     quads = _quads(world)
     h, w = world.field.shape[-2:]
-    s = world.spc
+    zero_row = (h + 1) * (w + 1)
     # one scalar reciprocal instead of a division per point (the world is a traced argument in
     # batched episodes; float32 rounding differs from sample_field's by ~1 ulp)
-    scale = s / world.resolution
-    ex = (x - world.origin[0]) * scale
-    ey = (y - world.origin[1]) * scale
-    u = ex - 0.5
-    v = ey - 0.5
-    u0 = jnp.floor(u)
-    v0 = jnp.floor(v)
-    fu, fv = u - u0, v - v0
-    iu = jnp.clip(u0.astype(jnp.int32), -1, w - 1) + 1
-    iv = jnp.clip(v0.astype(jnp.int32), -1, h - 1) + 1
-    i = iv * (w + 1) + iu
-    # materialise the indices and weights once: otherwise XLA fuses (recomputes) the whole index
-    # arithmetic into the gather, a scalar loop on CPU
-    i, fu, fv = lax.optimization_barrier((i, fu, fv))
-    q = quads[i]
-    val = ((1 - fu) * (1 - fv) * q[:, 0] + fu * (1 - fv) * q[:, 1]
-           + (1 - fu) * fv * q[:, 2] + fu * fv * q[:, 3])
-    outside = (ex < 0) | (ey < 0) | (ex > w) | (ey > h)
-    return jnp.where(outside, 0.0, val).reshape(shape)
+    scale = world.spc / world.resolution
+
+    def corners(x: Any, y: Any, origin: Any, scale: Any) -> Any:
+        ex = (x - origin[0]) * scale
+        ey = (y - origin[1]) * scale
+        # floor by truncation of a positive number (vectorised; XLA's CPU floor is a scalar
+        # call): u >= -1 after the clip, and every point inside the map has u >= -0.5
+        u = jnp.clip(ex - 0.5, -1.0, w)
+        v = jnp.clip(ey - 0.5, -1.0, h)
+        iu = (u + 1.0).astype(jnp.int32)          # floor(u) + 1, in [0, w + 1]
+        iv = (v + 1.0).astype(jnp.int32)
+        fu = u + 1.0 - iu.astype(jnp.float32)
+        fv = v + 1.0 - iv.astype(jnp.float32)
+        i = jnp.minimum(iv, h) * (w + 1) + jnp.minimum(iu, w)
+        outside = (ex < 0) | (ey < 0) | (ex > w) | (ey > h)
+        return jnp.where(outside, zero_row, i), fu, fv
+
+    def interpolate(i: Any, fu: Any, fv: Any, table: Any) -> Any:
+        q = table.at[i].get(mode="promise_in_bounds")
+        return ((1 - fu) * (1 - fv) * q[..., 0] + fu * (1 - fv) * q[..., 1]
+                + (1 - fu) * fv * q[..., 2] + fu * fv * q[..., 3])
+
+    # index arithmetic and gather as separate passes (fenced: fused, both ran as scalar loops)
+    i, fu, fv = fenced(corners)(x, y, world.origin, scale)
+    return fenced(interpolate)(i, fu, fv, quads).reshape(shape)
 
 
 def box_distance_xy(x: Any, y: Any, boxes: Any, mask: Any) -> Any:
