@@ -51,8 +51,8 @@ from jax import lax
 
 from ghho_jax.dwa import costs
 from ghho_jax.dwa.config import DWAConfig
-from ghho_jax.dwa.world import (World, moving_distance_xy, moving_state, static_clearance_xy,
-                                to_grid, visible_moving)
+from ghho_jax.dwa.world import (World, box_distance_xy, known_clearance_of, moving_distance_xy,
+                                moving_state, static_clearance_xy, to_grid, visible_moving)
 from ghho_jax.geometry import segment_free
 
 
@@ -131,7 +131,7 @@ def sincos(x: Any) -> tuple[Any, Any]:
     return sin, cos
 
 
-def rollout_grid(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, Any, Any]:
+def rollout_sums(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, Any]:
     """Eqs. (14)-(16) over the horizon for the whole ``n_v x n_w`` grid (module docstring, "Speed").
 
     The heading before step ``j + 1``, ``theta_j = theta_0 + j w dt``, depends on ``w`` only, so
@@ -140,8 +140,9 @@ def rollout_grid(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     small angles by :func:`sincos`) and the prefix sums over ``j`` (one small matrix product with
     a triangular matrix) are computed for the ``n_w`` angular velocities only: ``n_w x K`` work
     instead of ``N x K``, no sequential loop. The values equal the step-by-step Euler rollout up
-    to float32 rounding (~1e-6 m). Returns ``x, y`` (n_v, n_w, K) after steps 1..K and the
-    headings (n_w, K) after steps 1..K."""
+    to float32 rounding (~1e-6 m). Returns the prefix sums ``cs`` (2, n_w, K) -- position after
+    step ``k`` = start + ``v dt cs[:, w, k]`` (:func:`grid_points`) -- and the headings (n_w, K)
+    after steps 1..K."""
     dt = config.dt
     k = config.n_steps
     x0, y0, th0 = pose[0], pose[1], pose[2]
@@ -153,9 +154,23 @@ def rollout_grid(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     s = s0 * cphi + c0 * sphi                                # sin(theta_j)
     tri = (jnp.arange(k)[:, None] <= jnp.arange(k)[None, :]).astype(jnp.float32)   # [j, k]: j <= k
     cs = jnp.dot(jnp.stack([c, s]), tri, precision=lax.Precision.HIGHEST)          # (2, n_w, K)
-    vdt = (vs * dt)[:, None, None]
     ths = th0 + (j + 1.0)[None, :] * (ws * dt)[:, None]
-    return x0 + vdt * cs[0][None], y0 + vdt * cs[1][None], ths
+    return cs, ths
+
+
+def grid_points(pose: Any, vdt: Any, cs: Any) -> tuple[Any, Any]:
+    """Rollout positions ``(n_v, n_w, K)`` from :func:`rollout_sums`' prefix sums ``cs`` and
+    ``vdt = v dt`` (n_v,)."""
+    return (pose[0] + vdt[:, None, None] * cs[0][None],
+            pose[1] + vdt[:, None, None] * cs[1][None])
+
+
+def rollout_grid(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, Any, Any]:
+    """Eqs. (14)-(16) for the ``n_v x n_w`` grid: ``x, y`` (n_v, n_w, K) after steps 1..K and
+    the headings (n_w, K) (:func:`rollout_sums`, :func:`grid_points`)."""
+    cs, ths = rollout_sums(config, pose, vs, ws)
+    x, y = grid_points(pose, vs * config.dt, cs)
+    return x, y, ths
 
 
 def rollout(config: DWAConfig, pose: Any, v: Any, w: Any) -> tuple[Any, Any]:
@@ -252,13 +267,21 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
 
     # ---- window and rollouts (Eqs. (14)-(18)), on the (n_v, n_w, K) grid
     vs, ws = window_axes(cfg, v_c, w_c)
-    gx, gy, gth = rollout_grid(cfg, pose, vs, ws)                        # (nv, nw, K), (nw, K)
+    cs, gth = rollout_sums(cfg, pose, vs, ws)                            # (2, nw, K), (nw, K)
     n = nv * nw
+    vdt = vs * cfg.dt
+
+    def points(cs: Any, pose: Any, vdt: Any) -> tuple[Any, Any]:
+        x, y = grid_points(pose, vdt, cs)
+        return x.reshape(n, k_steps), y.reshape(n, k_steps)                # (N, K), v-major
+
     ks = jnp.arange(1, k_steps + 1, dtype=jnp.float32) * cfg.dt          # (K,)
     pred_x = mpos[:, 0:1] + ks[None, :] * mvel[:, 0:1]                   # (M, K)
     pred_y = mpos[:, 1:2] + ks[None, :] * mvel[:, 1:2]
-    gx, gy = gx.reshape(n, k_steps), gy.reshape(n, k_steps)              # (N, K), v-major
-    c_static = static_clearance_xy(world, gx, gy, sensed)               # (N, K)
+    gx, gy = points(cs, pose, vdt)
+    # the known-map lookup evaluates the points inside its index pass (world.known_clearance_of)
+    c_static = jnp.minimum(known_clearance_of(world, points, cs, pose, vdt),
+                           box_distance_xy(gx, gy, world.boxes, sensed & world.box_valid))
     c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
     gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)

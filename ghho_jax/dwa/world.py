@@ -230,7 +230,18 @@ def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
     """Clearance (m) of the points ``(x, y)`` (same shapes) to the known map: the bilinear lookup
     of :func:`ghho_jax.geometry.sample_field` (same values up to float32 rounding), one quad
     gather per point; points outside the map read the all-zero last row of the quad table."""
-    shape = jnp.shape(x)
+    return known_clearance_of(world, _identity_points, x, y)
+
+
+def _identity_points(x: Any, y: Any) -> tuple[Any, Any]:
+    return x, y
+
+
+def known_clearance_of(world: World, points: Any, *args: Any) -> Any:
+    """:func:`known_clearance_xy` of the points ``x, y = points(*args)``. ``points`` (pure, closing
+    over no traced value) is evaluated inside the index pass, so the coordinates themselves are
+    never written to memory (the rollout points are a cheap function of the rollout's prefix
+    sums: materialising them cost ~1.4 ms of a 1024-robot control step)."""
     quads = _quads(world)
     h, w = world.field.shape[-2:]
     zero_row = (h + 1) * (w + 1)
@@ -238,7 +249,9 @@ def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
     # batched episodes; float32 rounding differs from sample_field's by ~1 ulp)
     scale = world.spc / world.resolution
 
-    def corners(x: Any, y: Any, origin: Any, scale: Any) -> Any:
+    def corners(*a: Any) -> Any:
+        *pargs, origin, scale = a
+        x, y = points(*pargs)
         ex = (x - origin[0]) * scale
         ey = (y - origin[1]) * scale
         # floor by truncation of a positive number (vectorised; XLA's CPU floor is a scalar
@@ -259,8 +272,8 @@ def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
                 + (1 - fu) * fv * q[..., 2] + fu * fv * q[..., 3])
 
     # index arithmetic and gather as separate passes (fenced: fused, both ran as scalar loops)
-    i, fu, fv = fenced(corners)(x, y, world.origin, scale)
-    return fenced(interpolate)(i, fu, fv, quads).reshape(shape)
+    i, fu, fv = fenced(corners)(*args, world.origin, scale)
+    return fenced(interpolate)(i, fu, fv, quads)
 
 
 def box_distance_xy(x: Any, y: Any, boxes: Any, mask: Any) -> Any:
