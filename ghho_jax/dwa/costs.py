@@ -97,9 +97,28 @@ def wrap(a: Any) -> Any:
     return a - (2 * jnp.pi) * jnp.floor((a + jnp.pi) * (1.0 / (2 * jnp.pi)))
 
 
+def atan2(y: Any, x: Any) -> Any:
+    """``arctan2(y, x)`` from elementwise arithmetic only (XLA's CPU ``atan2`` is a scalar call,
+    ~12 ns each): octant reduction to ``t = min/max`` of ``|x|, |y|`` in ``[0, 1]``, a further
+    reduction by ``tan(pi/8)``, then the Cephes ``atanf`` minimax polynomial. Absolute error
+    ~2e-7 rad; ``atan2(0, 0)`` = 0 as for ``jnp.arctan2`` (signed zeros aside)."""
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    hi = jnp.maximum(ax, ay)
+    t = jnp.minimum(ax, ay) / jnp.where(hi > 0, hi, 1.0)
+    big = t > 0.41421356237309503                       # tan(pi/8)
+    t = jnp.where(big, (t - 1.0) / (t + 1.0), t)
+    z = t * t
+    a = (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
+         - 3.33329491539e-1) * z * t + t
+    a = jnp.where(big, a + jnp.pi / 4, a)
+    a = jnp.where(ay > ax, jnp.pi / 2 - a, a)
+    a = jnp.where(x < 0, jnp.pi - a, a)
+    return jnp.where(y < 0, -a, a)
+
+
 # --------------------------------------------------------------------------- raw terms
 def heading(c: Candidates, ctx: Context, cfg: Any) -> Any:
-    bearing = jnp.arctan2(ctx.goal[1] - c.end_y, ctx.goal[0] - c.end_x)
+    bearing = atan2(ctx.goal[1] - c.end_y, ctx.goal[0] - c.end_x)
     return jnp.pi - jnp.abs(wrap(bearing - c.end_theta))
 
 

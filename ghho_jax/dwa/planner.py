@@ -140,7 +140,7 @@ def rollout_sums(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     small angles by :func:`sincos`) and the prefix sums over ``j`` (one small matrix product with
     a triangular matrix) are computed for the ``n_w`` angular velocities only: ``n_w x K`` work
     instead of ``N x K``, no sequential loop. The values equal the step-by-step Euler rollout up
-    to float32 rounding (~1e-6 m). Returns the prefix sums ``cs`` (2, n_w, K) -- position after
+    to float32 rounding (~1e-6 m). Returns the prefix sums ``cs`` (a pair, (n_w, K) each) -- position after
     step ``k`` = start + ``v dt cs[:, w, k]`` (:func:`grid_points`) -- and the headings (n_w, K)
     after steps 1..K."""
     dt = config.dt
@@ -153,7 +153,10 @@ def rollout_sums(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     c = c0 * cphi - s0 * sphi                                # cos(theta_j)
     s = s0 * cphi + c0 * sphi                                # sin(theta_j)
     tri = (jnp.arange(k)[:, None] <= jnp.arange(k)[None, :]).astype(jnp.float32)   # [j, k]: j <= k
-    cs = jnp.dot(jnp.stack([c, s]), tri, precision=lax.Precision.HIGHEST)          # (2, n_w, K)
+    # two products rather than one of the stacked pair: under vmap the stacked result came out
+    # component-major and was transposed to robot-major for every consumer
+    cs = (jnp.dot(c, tri, precision=lax.Precision.HIGHEST),                        # (n_w, K) each
+          jnp.dot(s, tri, precision=lax.Precision.HIGHEST))
     ths = th0 + (j + 1.0)[None, :] * (ws * dt)[:, None]
     return cs, ths
 
@@ -267,7 +270,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
 
     # ---- window and rollouts (Eqs. (14)-(18)), on the (n_v, n_w, K) grid
     vs, ws = window_axes(cfg, v_c, w_c)
-    cs, gth = rollout_sums(cfg, pose, vs, ws)                            # (2, nw, K), (nw, K)
+    cs, gth = rollout_sums(cfg, pose, vs, ws)                            # 2 x (nw, K), (nw, K)
     n = nv * nw
     vdt = vs * cfg.dt
 

@@ -185,7 +185,8 @@ def _quads(world: World) -> Any:
 
 def fenced(fn: Any) -> Any:
     """``fn`` run as a computation of its own: its inputs and its outputs are buffers, not fused
-    into the surrounding code. ``fn`` maps arrays (the first an integer or float array) to an
+    into the surrounding code. ``fn`` maps arrays or pytrees of arrays (the first leaf an integer
+    or float array) to an
     array or a pytree of arrays; it must not close over traced values (pass them as arguments:
     ``custom_vmap`` cannot lift closed-over tracers).
 
@@ -204,7 +205,7 @@ def fenced(fn: Any) -> Any:
 
     @jax.custom_batching.custom_vmap
     def run(*args: Any) -> Any:
-        lead = jnp.reshape(args[0], (-1,))[:1]
+        lead = jnp.reshape(jax.tree_util.tree_leaves(args)[0], (-1,))[:1]
         if jnp.issubdtype(lead.dtype, jnp.floating):
             lead = lax.bitcast_convert_type(lead.astype(jnp.float32), jnp.int32)
         elif not jnp.issubdtype(lead.dtype, jnp.integer):
