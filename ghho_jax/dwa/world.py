@@ -201,7 +201,11 @@ def fenced(fn: Any) -> Any:
     simplified away. Computing ``fn`` inside the branch (rather than passing a result through an
     identity branch) writes the output once, with no copy. Under ``vmap`` the rule below runs
     the vmapped ``fn`` under one such conditional (a batched predicate would turn it into a select,
-    which fuses again)."""
+    which fuses again). Only on the CPU backend (``jax.default_backend()`` at trace time): GPU
+    kernels run gathers in parallel anyway, and a GPU conditional reads its predicate back to
+    the host."""
+    if jax.default_backend() != "cpu":
+        return fn
 
     @jax.custom_batching.custom_vmap
     def run(*args: Any) -> Any:
