@@ -45,6 +45,7 @@ import numpy as np
 from jax import lax
 
 from ghho_jax.errors import InputError
+from ghho_jax.fence import fenced
 from ghho_jax.geometry import GridIndex, clearance_field, sample_field
 from ghho_jax.maps.gridmap import GridMap
 
@@ -181,54 +182,6 @@ def _corner_quads(padded: Any, xp: Any) -> Any:
 def _quads(world: World) -> Any:
     fq = world.field_quad
     return _corner_quads(jnp.pad(world.field, 1, mode="edge"), jnp) if fq is None else fq
-
-
-def fenced(fn: Any) -> Any:
-    """``fn`` run as a computation of its own: its inputs and its outputs are buffers, not fused
-    into the surrounding code. ``fn`` maps arrays or pytrees of arrays (the first leaf an integer
-    or float array) to an
-    array or a pytree of arrays; it must not close over traced values (pass them as arguments:
-    ``custom_vmap`` cannot lift closed-over tracers).
-
-    XLA's CPU backend fuses cheap elementwise producers into their consumers. Fused into a gather,
-    the whole index arithmetic ran inside the gather's scalar loop; a gather fused into its
-    consumer made that whole consumer a scalar loop (on the 1024-robot DWA benchmark the rollout
-    gather took 4.7 ms with the index arithmetic inside, 2.1 ms + 1.2 ms apart).
-    ``lax.optimization_barrier`` does not survive the CPU pipeline, but a conditional's branches are
-    separate computations: ``fn`` runs as the taken branch of a ``lax.cond`` on a predicate read
-    from the first argument that always holds but that XLA cannot fold (``(v | 1) != 0`` for its
-    first element's bits); the other branch returns zeros and differs, so the conditional is not
-    simplified away. Computing ``fn`` inside the branch (rather than passing a result through an
-    identity branch) writes the output once, with no copy. Under ``vmap`` the rule below runs
-    the vmapped ``fn`` under one such conditional (a batched predicate would turn it into a select,
-    which fuses again). Only on the CPU backend (``jax.default_backend()`` at trace time): GPU
-    kernels run gathers in parallel anyway, and a GPU conditional reads its predicate back to
-    the host."""
-    if jax.default_backend() != "cpu":
-        return fn
-
-    @jax.custom_batching.custom_vmap
-    def run(*args: Any) -> Any:
-        lead = jnp.reshape(jax.tree_util.tree_leaves(args)[0], (-1,))[:1]
-        if jnp.issubdtype(lead.dtype, jnp.floating):
-            lead = lax.bitcast_convert_type(lead.astype(jnp.float32), jnp.int32)
-        elif not jnp.issubdtype(lead.dtype, jnp.integer):
-            raise TypeError(f"fenced: the first argument must be an integer or float array, "
-                            f"got {lead.dtype}")
-
-        def zeros(*a: Any) -> Any:
-            return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype),
-                                          jax.eval_shape(fn, *a))
-
-        return lax.cond((lead[0] | 1) != 0, fn, zeros, *args)
-
-    @run.def_vmap
-    def _rule(axis_size: int, in_batched: Any, *args: Any) -> Any:
-        axes = tuple(0 if jax.tree_util.tree_all(b) else None for b in in_batched)
-        out = fenced(jax.vmap(fn, in_axes=axes))(*args)
-        return out, jax.tree_util.tree_map(lambda _: True, out)
-
-    return run
 
 
 def known_clearance_xy(world: World, x: Any, y: Any) -> Any:
