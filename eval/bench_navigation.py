@@ -52,6 +52,10 @@ def main(argv=None) -> int:
     ap.add_argument("--distinct", type=int, default=0,
                     help="draw only K distinct scenarios; episode i runs scenario i mod K with seed "
                          "i (host-side drawing and world building stay O(K); 0: all distinct)")
+    ap.add_argument("--no-warm-global", action="store_true",
+                    help="time the global planner by its first call only (compile time reported "
+                         "apart) instead of a second, warm call on fresh seeds: halves the "
+                         "global phase of 100,000-scenario runs")
     ap.add_argument("--json", default=None)
     ap.add_argument("--verbose", action="store_true", help="print the time of every chunk and phase")
     args = ap.parse_args(argv)
@@ -96,16 +100,23 @@ def main(argv=None) -> int:
         plans = plan_scenarios(scenarios, "ghho", seeds, gcfg)
         first_s = time.perf_counter() - t0
         compile_s = sum({p.extra.get("compile_s", 0.0) for p in plans})
-        # warm: the same problems with other seeds (nothing cached, programs compiled)
-        t0 = time.perf_counter()
-        plan_scenarios(scenarios, "ghho", [s + 10 ** 7 for s in seeds], gcfg)
-        warm_s = time.perf_counter() - t0
+        if args.no_warm_global:
+            warm_s = first_s - compile_s        # first call minus its compilation
+        else:
+            # warm: the same problems with other seeds (nothing cached, programs compiled)
+            t0 = time.perf_counter()
+            plan_scenarios(scenarios, "ghho", [s + 10 ** 7 for s in seeds], gcfg)
+            warm_s = time.perf_counter() - t0
         ok = sum(p.success for p in plans)
         out["global"] = {"first_call_s": first_s, "compile_s": compile_s, "warm_s": warm_s,
+                         "warm_measured": not args.no_warm_global,
                          "success": ok, "runs_per_s": args.n / warm_s}
-        print(f"[global ghho] first call {first_s:.1f} s (compile {compile_s:.1f} s), warm {warm_s:.2f} s "
+        how = "first call minus compile" if args.no_warm_global else "warm"
+        print(f"[global ghho] first call {first_s:.1f} s (compile {compile_s:.1f} s), {how} {warm_s:.2f} s "
               f"= {args.n / warm_s:,.0f} runs/s; {ok}/{args.n} feasible", flush=True)
+        t0 = time.perf_counter()
         subgoal_list = [subgoals_from_path(gm, p.path, config) if p.success else None for p in plans]
+        out["subgoals_s"] = time.perf_counter() - t0
     starts = np.stack([_start_pose(sc, s[0] if s is not None and len(s) else None)
                        for sc, s in zip(scenarios, subgoal_list)])
     goals = np.stack([gm.to_world(np.asarray(sc.goal, float) + 0.5) for sc in scenarios]).astype(np.float32)
@@ -113,7 +124,8 @@ def main(argv=None) -> int:
     max_steps = args.max_steps or default_max_steps(scenarios[0], config)
     chunk = args.chunk or args.n
     if args.verbose:
-        print(f"[subgoals] ready; max_steps {max_steps}", flush=True)
+        print(f"[subgoals] ready ({out.get('subgoals_s', 0.0):.1f} s on the host); max_steps "
+              f"{max_steps}", flush=True)
     t0 = time.perf_counter()
     # the K distinct worlds stacked once; a chunk's worlds are gathered from them by index
     slots = obstacle_slots(distinct)

@@ -348,13 +348,21 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
     results: list[PlanResult | None] = [None] * len(seeds)
     groups: dict[Any, list[int]] = {}
     built: dict[int, Any] = {}
+    # one host-side build per distinct (start, goal): suites repeat problems over seeds, and a
+    # build (validation, coarse route, encoding tables) costs ~4 ms
+    by_problem: dict[Any, Any] = {}
     for i, (s, g) in enumerate(zip(starts, goals)):
         s, g = validate_start_goal(grid_map, s, g)
-        try:
-            built[i] = problem_for(grid_map, s, g, params)
-        except enc.Unreachable as err:
-            results[i] = _unreachable(name, seeds[i], err)
+        pkey = (tuple(np.asarray(s).tolist()), tuple(np.asarray(g).tolist()))
+        if pkey not in by_problem:
+            try:
+                by_problem[pkey] = problem_for(grid_map, s, g, params)
+            except enc.Unreachable as err:
+                by_problem[pkey] = err
+        if isinstance(by_problem[pkey], enc.Unreachable):
+            results[i] = _unreachable(name, seeds[i], by_problem[pkey])
             continue
+        built[i] = by_problem[pkey]
         spec, prob_np = built[i][0], built[i][1]
         if spec.dim < 1:
             raise InputError("D", spec.dim, "search dimension must be >= 1")
