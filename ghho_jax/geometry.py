@@ -107,6 +107,18 @@ def _eps_for(a: Any, eps: float | None) -> float:
     return EPS64 if getattr(a, "dtype", np.float64) == np.float64 else EPS32
 
 
+def _table_reads(rows: list, cols: list, tables: list) -> list:
+    return [t.at[r, c].get(mode="promise_in_bounds") for t, r, c in zip(tables, rows, cols)]
+
+
+def _fenced_reads(tables: list, rows: list, cols: list) -> list:
+    """``[t[r, c] for ...]`` (indices already clipped into their tables) as one fenced pass
+    (:func:`ghho_jax.fence.fenced`; the rows lead, the fence reads its predicate from them)."""
+    from ghho_jax.fence import fenced
+
+    return fenced(_table_reads)(rows, cols, tables)
+
+
 def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float | None = None,
                  max_columns: int | None = None) -> Any:
     """Exact segment test (the rule in the module docstring).
@@ -142,12 +154,16 @@ def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float |
         """Rows whose open interior the open y-interval (lo, hi) meets (or the point lo == hi)."""
         return xp.floor(lo + eps).astype(xp.int32), (xp.ceil(hi - eps) - 1).astype(xp.int32)
 
-    def range_count(cum, col, j0, j1):
+    def range_count(cum, col, j0, j1, take=None):
         """Sum of a per-column table over rows j0..j1 (inclusive), 0 for an empty range."""
         j0c = xp.clip(j0, 0, cum.shape[0] - 1)
         j1c = xp.clip(j1 + 1, 0, cum.shape[0] - 1)
         colc = xp.clip(col, 0, cum.shape[1] - 1)
-        total = cum[j1c, colc] - cum[j0c, colc]
+        if take is None:
+            total = cum[j1c, colc] - cum[j0c, colc]
+        else:
+            hi, lo = take([cum, cum], [j1c, j0c], [colc, colc])
+            total = hi - lo
         return xp.where(j1 >= j0, total, 0)
 
     # ---- non-vertical segments: one column strip at a time
@@ -189,24 +205,33 @@ def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float |
     hit_vertex = at_vertex & index.pinch[jv, kv]
     bad_general = xp.any(hit_cells | hit_hedge, axis=-1) | xp.any(hit_vertex, axis=-1)
 
-    # ---- vertical segments (and single points): one column, or one vertical grid line
+    # ---- vertical segments (and single points): one column, or one vertical grid line. These
+    # per-segment lookups are fenced under JAX (_table_reads): with their index arithmetic fused
+    # in, each gather ran it scalar (~20 ns an element inside GHHO's fitness; the per-strip
+    # lookups above stay fused into their reductions: fenced, their (..., strips) index arrays
+    # would be written out, and that was slower)
+    take = None if xp is np else _fenced_reads
     xround = xp.round(ax)
     on_vline = xp.abs(ax - xround) <= eps
     col = xp.floor(ax).astype(xp.int32)
     vj0, vj1 = rows_entered(ymin, ymax)
-    bad_col = ~on_vline & (range_count(index.cells_cum, col, vj0, vj1) > 0)
+    bad_col = ~on_vline & (range_count(index.cells_cum, col, vj0, vj1, take) > 0)
     kline = xround.astype(xp.int32)
-    bad_edge = on_vline & (range_count(index.vedge_cum, kline, vj0, vj1) > 0)
+    bad_edge = on_vline & (range_count(index.vedge_cum, kline, vj0, vj1, take) > 0)
     pj0 = xp.ceil(ymin - eps).astype(xp.int32)
     pj1 = xp.floor(ymax + eps).astype(xp.int32)
-    bad_pinch = on_vline & (range_count(index.pinch_cum, kline, pj0, pj1) > 0)
+    bad_pinch = on_vline & (range_count(index.pinch_cum, kline, pj0, pj1, take) > 0)
     # a single point on a horizontal edge with both sides blocked (the vertical-edge case is
     # bad_edge; without this a point inside a horizontal wall would read free)
     yr0 = xp.round(ay)
     on_hpoint = ~on_vline & (ymax - ymin <= eps) & (xp.abs(ay - yr0) <= eps)
     jp = xp.clip(yr0.astype(xp.int32), 0, hp)
     cp = xp.clip(col, 0, wp - 1)
-    bad_hpoint = on_hpoint & ((index.hedge_cum[jp, cp + 1] - index.hedge_cum[jp, cp]) > 0)
+    if take is None:
+        h_hi, h_lo = index.hedge_cum[jp, cp + 1], index.hedge_cum[jp, cp]
+    else:
+        h_hi, h_lo = take([index.hedge_cum] * 2, [jp, jp], [cp + 1, cp])
+    bad_hpoint = on_hpoint & ((h_hi - h_lo) > 0)
     bad_vertical = bad_col | bad_edge | bad_pinch | bad_hpoint
 
     bad = xp.where(vertical, bad_vertical, bad_general)

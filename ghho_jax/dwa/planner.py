@@ -153,10 +153,12 @@ def rollout_sums(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     c = c0 * cphi - s0 * sphi                                # cos(theta_j)
     s = s0 * cphi + c0 * sphi                                # sin(theta_j)
     tri = (jnp.arange(k)[:, None] <= jnp.arange(k)[None, :]).astype(jnp.float32)   # [j, k]: j <= k
-    # two products rather than one of the stacked pair: under vmap the stacked result came out
-    # component-major and was transposed to robot-major for every consumer
-    cs = (jnp.dot(c, tri, precision=lax.Precision.HIGHEST),                        # (n_w, K) each
-          jnp.dot(s, tri, precision=lax.Precision.HIGHEST))
+    # one product of [c; s] concatenated along the n_w axis: stacked on a new leading axis the
+    # result came out component-major under vmap and was transposed for every consumer; two
+    # products recomputed the angles for each
+    nw = ws.shape[0]
+    both = jnp.dot(jnp.concatenate([c, s], axis=0), tri, precision=lax.Precision.HIGHEST)
+    cs = (both[:nw], both[nw:])                                                    # (n_w, K) each
     ths = th0 + (j + 1.0)[None, :] * (ws * dt)[:, None]
     return cs, ths
 
@@ -283,8 +285,9 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     pred_y = mpos[:, 1:2] + ks[None, :] * mvel[:, 1:2]
     gx, gy = points(cs, pose, vdt)
     # the known-map lookup evaluates the points inside its index pass (world.known_clearance_of)
-    c_static = jnp.minimum(known_clearance_of(world, points, cs, pose, vdt),
-                           box_distance_xy(gx, gy, world.boxes, sensed & world.box_valid))
+    c_known = known_clearance_of(world, points, cs, pose, vdt)           # (N, K), a buffer
+    box_mask = sensed & world.box_valid
+    c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
     c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
     gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
@@ -301,13 +304,14 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     any_unsafe = gap < -0.5 * UNSAFE_CODE
     first = jnp.where(any_unsafe, (gap + UNSAFE_CODE).astype(jnp.int32), k_steps)
     travelled = jnp.abs(v) * first.astype(jnp.float32) * cfg.dt
-    # the end gap by its own lookups at the end points (the same values as gap_k[:, -1]): with
-    # gap_k read by this slice as well as by the reduction, XLA kept the per-obstacle distances of
-    # every rollout point as separate buffers instead of fusing them into the reduction
-    end_x, end_y = gx[:, -1:], gy[:, -1:]
-    end_gap = jnp.minimum(static_clearance_xy(world, end_x, end_y, sensed),
-                          moving_distance_xy(world, end_x, end_y, pred_x[:, None, -1:],
-                                             pred_y[:, None, -1:], seen))[:, 0] - cfg.radius
+    # the end gap recomputed at the end points from the known clearance's last column (the same
+    # values as gap_k[:, -1]): with gap_k read by this slice as well as by the reduction, XLA kept
+    # the per-obstacle distances of every rollout point as separate buffers instead of fusing
+    # them into the reduction
+    end_x, end_y = gx[:, -1], gy[:, -1]
+    end_gap = jnp.minimum(
+        jnp.minimum(c_known[:, -1], box_distance_xy(end_x, end_y, world.boxes, box_mask)),
+        moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)) - cfg.radius
     dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(end_gap, 0.0))
     dist = jnp.maximum(dist - cfg.brake_margin_steps * jnp.abs(v) * cfg.dt, 0.0)
     slack = dist - v * v / (2.0 * cfg.brake_v)            # >= 0 <=> v <= sqrt(2 dist b_v)
