@@ -45,10 +45,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from ghho_jax.errors import InputError
 from ghho_jax.fence import fenced
