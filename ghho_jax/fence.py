@@ -22,10 +22,7 @@ def fenced(fn: Any) -> Any:
     or float array) to an array or a pytree of arrays; it must not close over traced values (pass
     them as arguments: ``custom_vmap`` cannot lift closed-over tracers).
 
-    XLA's CPU backend fuses cheap elementwise producers into their consumers. Fused into a gather,
-    the whole index arithmetic ran inside the gather's scalar loop; a gather fused into its
-    consumer made that whole consumer a scalar loop (on the 1024-robot DWA benchmark the rollout
-    gather took 4.7 ms with the index arithmetic inside, 2.1 ms + 1.2 ms apart).
+    Why (module docstring): fused, gathers and their neighbours run as scalar loops.
     ``lax.optimization_barrier`` does not survive the CPU pipeline, but a conditional's branches are
     separate computations: ``fn`` runs as the taken branch of a ``lax.cond`` on a predicate read
     from the first argument that always holds but that XLA cannot fold (``(v | 1) != 0`` for its

@@ -107,16 +107,21 @@ def _eps_for(a: Any, eps: float | None) -> float:
     return EPS64 if getattr(a, "dtype", np.float64) == np.float64 else EPS32
 
 
-def _table_reads(rows: list, cols: list, tables: list) -> list:
-    return [t.at[r, c].get(mode="promise_in_bounds") for t, r, c in zip(tables, rows, cols)]
+def _plain_reads(tables: list, rows: list, cols: list) -> list:
+    """``[t[r, c] for ...]`` (indices already clipped into their tables)."""
+    return [t[r, c] for t, r, c in zip(tables, rows, cols)]
 
 
 def _fenced_reads(tables: list, rows: list, cols: list) -> list:
-    """``[t[r, c] for ...]`` (indices already clipped into their tables) as one fenced pass
-    (:func:`ghho_jax.fence.fenced`; the rows lead, the fence reads its predicate from them)."""
+    """:func:`_plain_reads` as one fenced pass under JAX (:func:`ghho_jax.fence.fenced`; the rows
+    lead, the fence reads its predicate from them)."""
     from ghho_jax.fence import fenced
 
-    return fenced(_table_reads)(rows, cols, tables)
+    def reads(rs, cs, ts):
+        # in bounds by construction: skip the gather's clamping
+        return [t.at[r, c].get(mode="promise_in_bounds") for t, r, c in zip(ts, rs, cs)]
+
+    return fenced(reads)(rows, cols, tables)
 
 
 def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float | None = None,
@@ -154,17 +159,13 @@ def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float |
         """Rows whose open interior the open y-interval (lo, hi) meets (or the point lo == hi)."""
         return xp.floor(lo + eps).astype(xp.int32), (xp.ceil(hi - eps) - 1).astype(xp.int32)
 
-    def range_count(cum, col, j0, j1, take=None):
+    def range_count(cum, col, j0, j1, take=_plain_reads):
         """Sum of a per-column table over rows j0..j1 (inclusive), 0 for an empty range."""
         j0c = xp.clip(j0, 0, cum.shape[0] - 1)
         j1c = xp.clip(j1 + 1, 0, cum.shape[0] - 1)
         colc = xp.clip(col, 0, cum.shape[1] - 1)
-        if take is None:
-            total = cum[j1c, colc] - cum[j0c, colc]
-        else:
-            hi, lo = take([cum, cum], [j1c, j0c], [colc, colc])
-            total = hi - lo
-        return xp.where(j1 >= j0, total, 0)
+        hi, lo = take([cum, cum], [j1c, j0c], [colc, colc])
+        return xp.where(j1 >= j0, hi - lo, 0)
 
     # ---- non-vertical segments: one column strip at a time
     if max_columns is None:
@@ -206,11 +207,11 @@ def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float |
     bad_general = xp.any(hit_cells | hit_hedge, axis=-1) | xp.any(hit_vertex, axis=-1)
 
     # ---- vertical segments (and single points): one column, or one vertical grid line. These
-    # per-segment lookups are fenced under JAX (_table_reads): with their index arithmetic fused
+    # per-segment lookups are fenced under JAX (_fenced_reads): with their index arithmetic fused
     # in, each gather ran it scalar (~20 ns an element inside GHHO's fitness; the per-strip
     # lookups above stay fused into their reductions: fenced, their (..., strips) index arrays
     # would be written out, and that was slower)
-    take = None if xp is np else _fenced_reads
+    take = _plain_reads if xp is np else _fenced_reads
     xround = xp.round(ax)
     on_vline = xp.abs(ax - xround) <= eps
     col = xp.floor(ax).astype(xp.int32)
@@ -227,10 +228,7 @@ def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float |
     on_hpoint = ~on_vline & (ymax - ymin <= eps) & (xp.abs(ay - yr0) <= eps)
     jp = xp.clip(yr0.astype(xp.int32), 0, hp)
     cp = xp.clip(col, 0, wp - 1)
-    if take is None:
-        h_hi, h_lo = index.hedge_cum[jp, cp + 1], index.hedge_cum[jp, cp]
-    else:
-        h_hi, h_lo = take([index.hedge_cum] * 2, [jp, jp], [cp + 1, cp])
+    h_hi, h_lo = take([index.hedge_cum] * 2, [jp, jp], [cp + 1, cp])
     bad_hpoint = on_hpoint & ((h_hi - h_lo) > 0)
     bad_vertical = bad_col | bad_edge | bad_pinch | bad_hpoint
 

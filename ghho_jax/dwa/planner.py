@@ -140,12 +140,12 @@ def rollout_sums(config: DWAConfig, pose: Any, vs: Any, ws: Any) -> tuple[Any, A
     small angles by :func:`sincos`) and the prefix sums over ``j`` (one small matrix product with
     a triangular matrix) are computed for the ``n_w`` angular velocities only: ``n_w x K`` work
     instead of ``N x K``, no sequential loop. The values equal the step-by-step Euler rollout up
-    to float32 rounding (~1e-6 m). Returns the prefix sums ``cs`` (a pair, (n_w, K) each) -- position after
-    step ``k`` = start + ``v dt cs[:, w, k]`` (:func:`grid_points`) -- and the headings (n_w, K)
-    after steps 1..K."""
+    to float32 rounding (~1e-6 m). Returns the prefix sums ``cs`` (a pair, (n_w, K) each; the
+    position after step ``k`` is start + ``v dt cs[.][w, k - 1]``, :func:`grid_points`) and the
+    headings (n_w, K) after steps 1..K."""
     dt = config.dt
     k = config.n_steps
-    x0, y0, th0 = pose[0], pose[1], pose[2]
+    th0 = pose[2]
     j = jnp.arange(k, dtype=jnp.float32)                     # steps taken before step j + 1
     phi = j[None, :] * (ws * dt)[:, None]                    # (n_w, K)
     sphi, cphi = sincos(phi)
