@@ -56,6 +56,10 @@ def main(argv=None) -> int:
                     help="time the global planner by its first call only (compile time reported "
                          "apart) instead of a second, warm call on fresh seeds: halves the "
                          "global phase of 100,000-scenario runs")
+    ap.add_argument("--single-pass", action="store_true",
+                    help="run the episodes once (for a short device lease): the run time is then the "
+                         "chunks after the first (which compiles), scaled to all episodes; use "
+                         "equal chunks")
     ap.add_argument("--json", default=None)
     ap.add_argument("--verbose", action="store_true", help="print the time of every chunk and phase")
     args = ap.parse_args(argv)
@@ -141,25 +145,35 @@ def main(argv=None) -> int:
     def run_all():
         t_start = time.perf_counter()
         res = {"reached": [], "collision": [], "stuck": [], "steps": []}
+        chunk_s = []
         for a in range(0, args.n, chunk):
             b = min(a + chunk, args.n)
+            t_chunk = time.perf_counter()
             o = _run_dwa(config, worlds_of(a, b), starts[a:b], goals[a:b], subgoals[a:b],
                          n_sub[a:b], max_steps, devices=args.devices, traces=False)
+            chunk_s.append(time.perf_counter() - t_chunk)   # _run_dwa returns host arrays
             if args.verbose:
                 print(f"  chunk {a}:{b} {time.perf_counter() - t_start:.1f} s", flush=True)
             for k in res:
                 res[k].append(o[k])
-        return {k: np.concatenate(v) for k, v in res.items()}
+        return {k: np.concatenate(v) for k, v in res.items()}, chunk_s
 
     t0 = time.perf_counter()
-    run_all()
+    res, chunk_s = run_all()
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = run_all()
-    run_s = time.perf_counter() - t0
+    if args.single_pass:
+        if len(chunk_s) < 2 or args.n % chunk:
+            raise SystemExit("--single-pass needs at least two equal chunks (--chunk dividing --n)")
+        # the first chunk compiles; the others run the compiled program
+        run_s = sum(chunk_s[1:]) * len(chunk_s) / (len(chunk_s) - 1)
+    else:
+        t0 = time.perf_counter()
+        res, chunk_s = run_all()
+        run_s = time.perf_counter() - t0
     steps = int(res["steps"].sum())
     out["episodes"] = {"first_call_s": first, "run_s": run_s, "max_steps": max_steps, "chunk": chunk,
                        "executed_steps": steps, "episodes_per_s": args.n / run_s,
+                       "chunk_s": chunk_s, "single_pass": args.single_pass,
                        "robot_steps_per_s": steps / run_s,
                        "reached": int(res["reached"].sum()), "collision": int(res["collision"].sum()),
                        "stuck": int(res["stuck"].sum())}
