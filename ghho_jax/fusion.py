@@ -430,7 +430,8 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
                    backend: str = "kinematic", max_steps: int | None = None,
                    global_config: dict[str, Any] | None = None, dwa_overrides: dict[str, Any] | None = None,
                    global_algo: str | None = None, devices: int | None = None,
-                   device_batch: int | None = None) -> NavResult:
+                   device_batch: int | None = None,
+                   replan_options: dict[str, Any] | None = None) -> NavResult:
     """One episode per (scenario, seed) pair, all episodes as ONE batched DWA computation.
 
     Scenarios must share the map shape and the robot profile (their worlds are stacked). The
@@ -439,8 +440,15 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     ``anyangle`` gives the fusion with the exact optimum as its global path, an upper bound on
     what a better global planner can buy. ``devices`` (default all) and ``device_batch`` shard the
     kinematic episode batch (:func:`ghho_jax.planners.common.sharded_call`); the global planner
-    takes its own ``global_config={"devices": N}``."""
+    takes its own ``global_config={"devices": N}``. ``replan_options`` go to
+    :func:`ghho_jax.replan.run_replanning` (``ghho-dwa-replan`` only: ``max_replans``,
+    ``chunk_s``)."""
     check_planner(planner)
+    if replan_options and planner != "ghho-dwa-replan":
+        raise InputError("replan_options", sorted(replan_options), "only for ghho-dwa-replan")
+    unknown = sorted(set(replan_options or {}) - {"max_replans", "chunk_s"})
+    if unknown:
+        raise InputError("replan_options", unknown, "unknown keys (known: max_replans, chunk_s)")
     backend = check_backend(backend)
     seeds = [int(check_number("seed", s, integer=True, nonnegative=True)) for s in seeds]
     scenarios = list(scenarios)
@@ -498,7 +506,7 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
 
             out = run_replanning(scenarios, config, starts, goals, subgoal_list, max_steps, seeds=seeds,
                                  global_config=global_config, global_algo=global_algo,
-                                 devices=devices, device_batch=device_batch)
+                                 devices=devices, device_batch=device_batch, **(replan_options or {}))
         else:
             subgoals, n_sub = _pad_subgoals(subgoal_list)
             out = _run_dwa(config, world, starts, goals.astype(np.float32), subgoals, n_sub, max_steps,

@@ -79,6 +79,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
 
     if chunk_s <= 0 or not math.isfinite(chunk_s):
         raise InputError("chunk_s", chunk_s, "must be a positive number of seconds")
+    max_replans = int(check_number("max_replans", max_replans, integer=True, nonnegative=True))
     # fail before the first chunk, not inside it
     if devices is not None:
         devices = len(select_devices(devices))

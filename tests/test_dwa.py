@@ -217,6 +217,26 @@ def test_continuous_obstacle_detection_in_a_world():
     assert int(i_posts.trap_run) < int(i_wall.trap_run)
 
 
+def test_dynamic_weighting_with_the_target_behind():
+    """A wall ahead, the target behind the robot (and out of sight behind a second wall): the
+    paper's rule flags the wall ahead and turns the heading weight negative, which holds the robot
+    facing the wall; ``trap_target_ahead`` leaves the weights alone there. With the target ahead
+    (beyond the wall) both flag it."""
+    sensed = jnp.zeros((1,), bool)
+    occ = empty()
+    occ[CY - 8:CY + 9, 30] = True                        # the wall ahead, 10 m away
+    occ[CY - 8:CY + 9, 12] = True                        # a wall between the robot and the target
+    w = world_of(occ)
+    state = jnp.array([20.0, CY + 0.5, 0.0, 1.0, 0.0], jnp.float32)
+    behind, ahead = jnp.array([5.0, CY + 0.5]), jnp.array([45.0, CY + 0.5])
+    paper = jitted_step(default_config(trap_target_ahead=False))
+    option = jitted_step(default_config())                   # on among the navigation fixes
+    assert bool(paper(w, state, behind, 0.0, sensed)[2].dynamic_weighting)
+    assert not bool(option(w, state, behind, 0.0, sensed)[2].dynamic_weighting)
+    assert bool(paper(w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
+    assert bool(option(w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
+
+
 # --------------------------------------------------------------------------- the paper's figures
 def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
     w = fig6_world()

@@ -234,3 +234,12 @@ def test_offset_points_moves_corner_key_points_off_the_walls():
     moved = np.hypot(*(out[:2] - corner[:2]).T)
     assert np.all(moved <= 0.4 + 0.5 / 8 + 1e-9) and np.all(moved >= 0.4 - 0.5 / 8)
     assert np.allclose(out[2], corner[2]) or sample_field(field, 4, gm.to_grid(corner[2:]))[0] < 0.4
+
+
+def test_replan_options_are_checked():
+    sc = small_scenario()
+    from ghho_jax.fusion import navigate_batch
+    with pytest.raises(InputError, match="replan_options"):
+        navigate_batch([sc], "ghho-dwa", [0], replan_options={"max_replans": 3})
+    with pytest.raises(InputError, match="unknown keys"):
+        navigate_batch([sc], "ghho-dwa-replan", [0], replan_options={"max_replan": 3})

@@ -104,6 +104,14 @@ reached the goal in 29/64; each of these changed it by at most a few scenarios, 
 the noise of 64 scenarios, so the paper's rule stays; replanning variant 60/64). Most remaining failures are unknown boxes that close a 1-cell corridor
 of the route; the way round runs through another corridor, out of any local planner's reach
 (docs/benchmarks.md).
+* ``trap_target_ahead`` (session 5): the dynamic weighting only while the (sub)goal lies within
+  90 deg of the heading. The continuity fan's axis is the heading, so with the target behind the
+  robot the "continuous obstacle" is a wall in front that is not between robot and target; the
+  negative heading weight then rewarded facing *away from the target*, i.e. facing that wall, and
+  the sector term agreed: robots froze 1 mm from a wall for the rest of the episode (3 of the 4
+  ``ghho-dwa-replan`` failures on 200 static paper-50 scenarios; replanning could not move them).
+  200 static paper-50 scenarios, GHHO 20 x 40: ``ghho-dwa`` 137 -> 144 reached (9 gained, 2
+  lost), ``ghho-dwa-replan`` 196 -> 200. The paper's figure tests (Figs. 6, 7) pass either way.
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -180,6 +188,8 @@ class DWAConfig:
     trap_connect_ratio: float = 0.4   # neighbouring hits joined if midpoint clearance < 0.4 chord
     trap_full_fan: bool = False       # navigation fix: the connected run must span the whole fan
     trap_ignore_border: bool = False  # navigation fix: rays stopped by the map border do not hit
+    trap_target_ahead: bool = False   # option: dynamic weighting only with the target within 90 deg
+    #                                   of the heading (the fan then lies between robot and target)
     # ---- target attraction (Sec. 3.1.5)
     attraction_weight: float = 0.3
     los_samples: int = 48
@@ -302,7 +312,7 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 #: Navigation fixes beyond the paper (module docstring), on by default for the improved variant.
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
-                 subgoal_clearance=0.45, subgoal_spacing=1.0)
+                 subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 

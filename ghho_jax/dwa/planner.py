@@ -388,6 +388,11 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         los = jnp.zeros((), bool)
     attract = los if cfg.use_attraction else jnp.zeros((), bool)
     dyn = trapped & ~attract
+    if cfg.trap_target_ahead:
+        # the fan's axis is the heading: with the target behind, the "continuous obstacle" is not
+        # between robot and target, and a negative heading weight would hold the robot facing it
+        bearing = costs.atan2(subgoal[1] - xy[1], subgoal[0] - xy[0])
+        dyn = dyn & (jnp.abs(costs.wrap(bearing - th)) < 0.5 * jnp.pi)
     weights = {"heading": jnp.where(dyn, cfg.trap_weight, cfg.alpha), "clearance": cfg.beta,
                "velocity": cfg.gamma, "sector": cfg.epsilon,
                "attraction": jnp.where(attract, cfg.attraction_weight, 0.0)}
