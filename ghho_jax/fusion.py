@@ -446,9 +446,11 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     check_planner(planner)
     if replan_options and planner != "ghho-dwa-replan":
         raise InputError("replan_options", sorted(replan_options), "only for ghho-dwa-replan")
-    unknown = sorted(set(replan_options or {}) - {"max_replans", "chunk_s"})
+    from ghho_jax.replan import REPLAN_OPTIONS
+
+    unknown = sorted(set(replan_options or {}) - set(REPLAN_OPTIONS))
     if unknown:
-        raise InputError("replan_options", unknown, "unknown keys (known: max_replans, chunk_s)")
+        raise InputError("replan_options", unknown, f"unknown keys (known: {', '.join(REPLAN_OPTIONS)})")
     backend = check_backend(backend)
     seeds = [int(check_number("seed", s, integer=True, nonnegative=True)) for s in seeds]
     scenarios = list(scenarios)

@@ -112,16 +112,17 @@ def _plain_reads(tables: list, rows: list, cols: list) -> list:
     return [t[r, c] for t, r, c in zip(tables, rows, cols)]
 
 
+def _promised_reads(rows: list, cols: list, tables: list) -> list:
+    # in bounds by construction: skip the gather's clamping (rows first: the fence reads its
+    # predicate from the first argument)
+    return [t.at[r, c].get(mode="promise_in_bounds") for t, r, c in zip(tables, rows, cols)]
+
+
 def _fenced_reads(tables: list, rows: list, cols: list) -> list:
-    """:func:`_plain_reads` as one fenced pass under JAX (:func:`ghho_jax.fence.fenced`; the rows
-    lead, the fence reads its predicate from them)."""
+    """:func:`_plain_reads` as one fenced pass under JAX (:func:`ghho_jax.fence.fenced`)."""
     from ghho_jax.fence import fenced
 
-    def reads(rs, cs, ts):
-        # in bounds by construction: skip the gather's clamping
-        return [t.at[r, c].get(mode="promise_in_bounds") for t, r, c in zip(ts, rs, cs)]
-
-    return fenced(reads)(rows, cols, tables)
+    return fenced(_promised_reads)(rows, cols, tables)
 
 
 def segment_free(index: GridIndex, a: Any, b: Any, *, xp: Any = np, eps: float | None = None,

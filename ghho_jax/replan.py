@@ -33,6 +33,10 @@ import numpy as np
 from ghho_jax.errors import InputError
 
 
+#: the keyword options of :func:`run_replanning` that callers may set (``navigate_batch``)
+REPLAN_OPTIONS = ("max_replans", "chunk_s")
+
+
 def _sensed_boxes(boxes_m: np.ndarray, poses_xy: np.ndarray, sensor_range: float) -> np.ndarray:
     """Which boxes (k, 4) came within ``sensor_range`` of any of the poses (n, 2)."""
     if len(boxes_m) == 0 or len(poses_xy) == 0:

@@ -319,12 +319,13 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         slack = jnp.minimum(slack, dist - w * w / (2.0 * cfg.brake_w))
     ok = slack >= 0
     d_target = jnp.sqrt(jnp.sum((subgoal - xy) ** 2))
+    # |heading error| to the target, for the navigation fixes that need it
+    target_err = jnp.abs(costs.wrap(jnp.arctan2(subgoal[1] - xy[1], subgoal[0] - xy[0]) - th))
     if cfg.turn_speed_limit:
         # navigation fix (config docstring): the circle tangent to the heading through the target
         # has radius d / (2 sin|e|); a robot faster than w_max times that radius circles the
         # target. Samples above the cap are inadmissible, except the slowest of the window.
-        err = jnp.abs(costs.wrap(jnp.arctan2(subgoal[1] - xy[1], subgoal[0] - xy[0]) - th))
-        sin_e = jnp.where(err > jnp.pi / 2, 1.0, jnp.sin(err))
+        sin_e = jnp.where(target_err > jnp.pi / 2, 1.0, jnp.sin(target_err))
         v_turn = cfg.w_max * d_target / (2.0 * jnp.maximum(sin_e, 1e-6))
         ok = ok & (v <= jnp.maximum(v_turn, vs[0]) + 1e-6)
     cands = costs.Candidates(v=v, w=w, end_x=gx[:, -1], end_y=gy[:, -1], end_theta=pth[:, -1],
@@ -391,8 +392,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     if cfg.trap_target_ahead:
         # the fan's axis is the heading: with the target behind, the "continuous obstacle" is not
         # between robot and target, and a negative heading weight would hold the robot facing it
-        bearing = costs.atan2(subgoal[1] - xy[1], subgoal[0] - xy[0])
-        dyn = dyn & (jnp.abs(costs.wrap(bearing - th)) < 0.5 * jnp.pi)
+        dyn = dyn & (target_err < 0.5 * jnp.pi)
     weights = {"heading": jnp.where(dyn, cfg.trap_weight, cfg.alpha), "clearance": cfg.beta,
                "velocity": cfg.gamma, "sector": cfg.epsilon,
                "attraction": jnp.where(attract, cfg.attraction_weight, 0.0)}
