@@ -13,7 +13,9 @@ Writes under ``results/navigation/``:
   the goal still reachable):
   random scenarios per planner on ``paper-50`` and two MovingAI maps: success, collisions, stuck,
   time to goal and length over the ``anyangle`` optimum, with 95% confidence intervals (Wilson
-  for rates, t for means), and the failure reasons;
+  for rates, t for means), and the failure reasons; ``in_corridor`` counts the scenarios whose way
+  round stays within ``--corridor-width`` (3 m) of the known route and ``success_in_corridor`` is
+  the success on those (the others need another corridor: ``scenarios.corridor_passable``);
 * ``<scenario>_<planner>.png`` paths and profiles; ``run.json`` with the config, the seeds and the
   package versions.
 
@@ -47,10 +49,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ghho_jax.fusion import (episode_logs, navigate, navigate_batch, summarise)  # noqa: E402
+from ghho_jax.fusion import (episode_logs, navigate, navigate_batch, summarise, wilson_interval)  # noqa: E402
 from ghho_jax.maps import load_map  # noqa: E402
 from ghho_jax.reference import anyangle  # noqa: E402
-from ghho_jax.scenarios import get_scenario, random_scenario  # noqa: E402
+from ghho_jax.scenarios import corridor_passable, get_scenario, random_scenario  # noqa: E402
 from ghho_jax.versions import package_versions  # noqa: E402
 
 PLANNERS = ("ghho-dwa", "ghho-dwa-replan", "ghho", "hho", "dwa")
@@ -143,6 +145,9 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
         scenarios = [random_scenario(gm, s, n_unknown=args.unknown, n_moving=n_moving,
                                      profile=args.profile, max_detour=detour) for s in seeds]
         optima = [anyangle(gm.occupancy, sc.start, sc.goal)[1] * gm.resolution for sc in scenarios]
+        # scenarios whose way round stays within corridor_width of the known route (the rest
+        # need a detour through another corridor: scenarios.corridor_passable)
+        local = [corridor_passable(sc, args.corridor_width) for sc in scenarios]
         print(f"[{kind} {Path(spec).stem}] {len(scenarios)} scenarios + optima in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
         for planner in args.planners:
@@ -158,6 +163,7 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
                 if not e["reached"]:
                     key = (e.get("reason") or "not reached").split(":")[0]
                     reasons[key] = reasons.get(key, 0) + 1
+            n_in = sum(1 for e, ok in zip(res.episodes, local) if ok and e["reached"])
             rows.append({
                 "suite": kind, "map": Path(spec).stem, "planner": planner, "profile": args.profile,
                 "episodes": sm["episodes"],
@@ -167,6 +173,9 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
                 "time_s": sm["time_s"]["mean"], "time_ci": sm["time_s"]["ci95"],
                 "length_over_opt": ov["mean"], "length_over_opt_ci": ov["ci95"],
                 "failures": json.dumps(reasons, sort_keys=True),
+                "in_corridor": int(sum(local)),
+                "success_in_corridor": n_in / max(sum(local), 1),
+                "success_in_corridor_ci": list(wilson_interval(n_in, int(sum(local)))),
                 "wall_s": time.perf_counter() - t0,
             })
             print(rows[-1], flush=True)
@@ -189,6 +198,9 @@ def main(argv=None) -> int:
                          "(+ moving discs), blocking (boxes may close corridors)")
     ap.add_argument("--max-detour", type=float, default=0.15,
                     help="passable boxes: the way round is at most (1 + this) x the known shortest length")
+    ap.add_argument("--corridor-width", type=float, default=3.0,
+                    help="the suites also report success on the scenarios whose way round stays "
+                         "within this distance (m) of the known route (scenarios.corridor_passable)")
     ap.add_argument("--unknown", type=int, default=3)
     ap.add_argument("--moving", type=int, default=2)
     ap.add_argument("--profile", choices=["paper", "qbot2e"], default="qbot2e",

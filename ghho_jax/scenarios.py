@@ -243,6 +243,39 @@ def get_scenario(name: str) -> Scenario:
     raise InputError("scenario", name, f"unknown scenario; choose from {list(SCENARIO_NAMES) + ['random']}")
 
 
+def corridor_passable(scenario: Scenario, width: float) -> bool:
+    """Whether the goal can be reached without leaving the corridor of half-width ``width`` (m)
+    around the known map's shortest path: 8-connected on the TRUE map (unknown boxes included)
+    inflated by the robot radius, through cells whose centre lies within ``width`` of a cell of
+    that path.
+
+    A diagnostic for local planners: where it is False the unknown boxes close the route's
+    corridor and the way round runs more than ``width`` off it, through another corridor, which a
+    planner that follows the known route's key points without replanning does not find (the
+    paper's own caveat about its fusion). ``random_scenario(max_detour=f)`` bounds the length of
+    the way round, not how far it strays, so such scenarios occur in the static suite too
+    (docs/benchmarks.md, session 6)."""
+    from scipy import ndimage
+
+    from ghho_jax.geometry import inflate_occupancy
+    from ghho_jax.reference import astar
+
+    width = check_number("width", width, nonnegative=True)
+    gm = scenario.grid_map
+    path = _known_path(gm, scenario.start, scenario.goal)           # cell centres, (x, y)
+    off_path = np.ones(gm.occupancy.shape, bool)
+    for a, b in zip(path[:-1], path[1:]):
+        n = int(np.ceil(4 * np.hypot(*(b - a)))) + 1                # 4 samples per cell of length
+        pts = a[None] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None]
+        off_path[np.floor(pts[:, 1]).astype(int), np.floor(pts[:, 0]).astype(int)] = False
+    outside = ndimage.distance_transform_edt(off_path) * gm.resolution > width
+    occ = inflate_occupancy(scenario.true_occupancy(), _robot_radius(scenario.profile) / gm.resolution)
+    blocked = occ | outside
+    if blocked[scenario.start[1], scenario.start[0]] or blocked[scenario.goal[1], scenario.goal[0]]:
+        return False
+    return astar(blocked, scenario.start, scenario.goal)[0] is not None
+
+
 def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_moving: int = 2,
                     profile: str = "paper", box_sizes: tuple[int, ...] = (1, 2), keep_out: int = 3,
                     speed_range: tuple[float, float] = (0.2, 0.6), disc_radius: float = 0.4,

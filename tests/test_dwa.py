@@ -520,3 +520,22 @@ def test_results_only_episodes_equal_traced_ones():
     last = int(res.steps) - 1
     assert abs(float(tr.x[last]) - float(a["x"][0, last])) < 1e-2   # float32, other fusion
     assert int(res.steps) == int(a["steps"][0])
+
+
+def test_moving_margin_keeps_rollouts_farther_from_a_disc():
+    # QBot 2e at 0.7 m/s towards a 0.3 m disc 2.5 m ahead that barely moves: with the disc's
+    # predicted footprint grown by 0.5 m (or by 0.2 m/s of prediction time) the chosen 3 s
+    # rollout passes it farther away
+    w = world_of(empty(), moving=[[12.5, CY, 12.55, CY, 0.01, 0.3]])
+    st = jnp.array([10.0, CY, 0.0, 0.7, 0.0], jnp.float32)
+    goal = jnp.array([20.0, CY], jnp.float32)
+    sensed = jnp.zeros((w.max_unknown,), bool)
+    gap = {}
+    for label, over in (("none", {}), ("margin", {"moving_margin": 0.5}),
+                        ("rate", {"moving_margin_rate": 0.2})):
+        _, _, info = jitted_step(default_config("qbot2e", **over))(w, st, goal, 0.0, sensed)
+        traj = np.asarray(info.trajectory)[:, :2]
+        gap[label] = float(np.min(np.hypot(*(traj - [12.5, CY]).T)))
+    assert gap["margin"] > gap["none"] + 0.1 and gap["rate"] > gap["none"] + 0.1
+    with pytest.raises(InputError, match="moving_margin"):
+        default_config(moving_margin=-0.1)

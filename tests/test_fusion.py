@@ -214,6 +214,30 @@ def test_random_scenario_passable_boxes_leave_a_short_way_round():
         random_scenario(gm, 0, max_detour=-1.0)
 
 
+def test_corridor_passable_tells_a_closed_corridor_from_a_local_detour():
+    from ghho_jax.scenarios import corridor_passable
+
+    # a wall across the map with two gaps: the known route takes the gap at x = 2; the far gap is
+    # at x = 17
+    occ = np.zeros((12, 20), bool)
+    occ[6, :] = True
+    occ[6, 2] = occ[6, 17] = False
+    gm = GridMap(occ, resolution=1.0, name="two-gaps")
+
+    def scenario(boxes):
+        return Scenario("t", gm, (2, 1), (2, 10), np.asarray(boxes, int).reshape(-1, 4),
+                        np.zeros((0, 7)), "qbot2e", None, "")
+
+    assert corridor_passable(scenario([]), 1.0)
+    beside = scenario([[1, 3, 2, 4]])        # a box beside the route: a way round close to it
+    assert corridor_passable(beside, 2.0)
+    closed = scenario([[2, 6, 3, 7]])        # a box in the route's gap: the way round is 15 m off
+    assert not corridor_passable(closed, 3.0)
+    assert corridor_passable(closed, 16.0)
+    with pytest.raises(InputError, match="width"):
+        corridor_passable(closed, float("nan"))
+
+
 def test_offset_points_moves_corner_key_points_off_the_walls():
     from ghho_jax.fusion import offset_points
     from ghho_jax.geometry import clearance_field, sample_field
@@ -243,3 +267,31 @@ def test_replan_options_are_checked():
         navigate_batch([sc], "ghho-dwa", [0], replan_options={"max_replans": 3})
     with pytest.raises(InputError, match="unknown keys"):
         navigate_batch([sc], "ghho-dwa-replan", [0], replan_options={"max_replan": 3})
+
+
+def test_failure_analysis_classes(tmp_path):
+    import runpy
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    script = runpy.run_path(str(Path(__file__).resolve().parents[1] / "eval" / "failure_analysis.py"))
+    classify = script["classify"]
+    args = SimpleNamespace(corridor_width=3.0, orbit_window=20.0, orbit_turns=2.0)
+    sc = small_scenario()
+    n = 300
+    base = {"x": np.linspace(1.5, 3.0, n), "y": np.linspace(1.5, 3.0, n), "valid": np.ones(n, bool),
+            "clearance": np.full(n, 1.0)}
+    stuck = {"collision": False, "reason": "stuck"}
+    spin = dict(base, theta=np.linspace(0.0, 4.5 * 2 * np.pi, n))     # 3 turns in the last 20 s
+    straight = dict(base, theta=np.full(n, 0.7))
+    wedged = dict(straight, clearance=np.full(n, 0.19))
+    assert classify(stuck, sc, spin, 0.1, 0.176, args) == "orbit"
+    assert classify(stuck, sc, straight, 0.1, 0.176, args) == "other"
+    assert classify(stuck, sc, wedged, 0.1, 0.176, args) == "wedged"
+    assert classify({"collision": True}, sc, straight, 0.1, 0.176, args) == "collision"
+    # the whole script on three dwa episodes (no global planner to compile)
+    out = tmp_path / "fa.json"
+    assert script["main"](["--planner", "dwa", "--n", "3", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["episodes"]
+    assert len(rows) == 3 and all((r["class"] is None) == r["reached"] for r in rows)
+    assert all(r["class"] in (None,) + script["CLASSES"] for r in rows)

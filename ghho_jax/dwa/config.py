@@ -112,6 +112,15 @@ of the route; the way round runs through another corridor, out of any local plan
   ``ghho-dwa-replan`` failures on 200 static paper-50 scenarios; replanning could not move them).
   200 static paper-50 scenarios, GHHO 20 x 40: ``ghho-dwa`` 137 -> 144 reached (9 gained, 2
   lost), ``ghho-dwa-replan`` 196 -> 200. The paper's figure tests (Figs. 6, 7) pass either way.
+* ``moving_margin`` / ``moving_margin_rate`` (session 6; options, 0 = off, not in ``NAV_FIXES``):
+  in the rollouts a sensed moving obstacle's footprint grows by ``moving_margin + rate * t``
+  (m; ``t`` the prediction time). The constant-velocity prediction is wrong where a disc turns
+  back at the end of its sweep, and the at-fault collisions of the dynamic suite were discs coming
+  in from the side at 60-120 deg while the robot braked too late. 200 dynamic paper-50 scenarios
+  (seeds 10000-10199, GHHO 20 x 40, QBot 2e), ``ghho-dwa`` reached / at-fault collisions:
+  off 139 / 9; ``moving_margin`` = 0.2 m: 130 / 4; ``moving_margin_rate`` = 0.1 m/s: 130 / 7
+  (``dwa`` on the same scenarios: 111 / 5). Fewer collisions for fewer arrivals: a trade-off,
+  so it stays an option.
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -197,6 +206,8 @@ class DWAConfig:
     sensor_range: float = 5.0
     sensor_fov: float = 2 * math.pi
     sense_moving: bool = True
+    moving_margin: float = 0.0        # option: predicted moving obstacles grown by this (m) ...
+    moving_margin_rate: float = 0.0   # ... plus this (m/s) times the prediction time
     # ---- navigation fixes beyond the paper (module docstring, "Navigation fixes")
     turn_speed_limit: bool = False    # v <= w_max d / (2 sin|heading error|)
     # ---- episodes
@@ -266,7 +277,8 @@ class DWAConfig:
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
-                  "subgoal_merge", "subgoal_clearance", "subgoal_spacing"):
+                  "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin",
+                  "moving_margin_rate"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))

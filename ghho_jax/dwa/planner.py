@@ -289,6 +289,10 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     box_mask = sensed & world.box_valid
     c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
     c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
+    if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0:
+        # option (config docstring): the constant-velocity prediction is wrong where a disc
+        # turns back or is seen late, so its footprint grows with the prediction time
+        c_moving = c_moving - (cfg.moving_margin + cfg.moving_margin_rate * ks)[None, :]
     gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
     v, w = jnp.repeat(vs, nw), jnp.tile(ws, nv)
@@ -311,7 +315,8 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     end_x, end_y = gx[:, -1], gy[:, -1]
     end_gap = jnp.minimum(
         jnp.minimum(c_known[:, -1], box_distance_xy(end_x, end_y, world.boxes, box_mask)),
-        moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)) - cfg.radius
+        moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
+        - (cfg.moving_margin + cfg.moving_margin_rate * cfg.n_steps * cfg.dt)) - cfg.radius
     dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(end_gap, 0.0))
     dist = jnp.maximum(dist - cfg.brake_margin_steps * jnp.abs(v) * cfg.dt, 0.0)
     slack = dist - v * v / (2.0 * cfg.brake_v)            # >= 0 <=> v <= sqrt(2 dist b_v)
