@@ -313,10 +313,12 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # the per-obstacle distances of every rollout point as separate buffers instead of fusing
     # them into the reduction
     end_x, end_y = gx[:, -1], gy[:, -1]
+    end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
+    if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0:
+        end_moving = end_moving - (cfg.moving_margin + cfg.moving_margin_rate * k_steps * cfg.dt)
     end_gap = jnp.minimum(
         jnp.minimum(c_known[:, -1], box_distance_xy(end_x, end_y, world.boxes, box_mask)),
-        moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
-        - (cfg.moving_margin + cfg.moving_margin_rate * cfg.n_steps * cfg.dt)) - cfg.radius
+        end_moving) - cfg.radius
     dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(end_gap, 0.0))
     dist = jnp.maximum(dist - cfg.brake_margin_steps * jnp.abs(v) * cfg.dt, 0.0)
     slack = dist - v * v / (2.0 * cfg.brake_v)            # >= 0 <=> v <= sqrt(2 dist b_v)
