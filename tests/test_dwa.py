@@ -531,11 +531,40 @@ def test_moving_margin_keeps_rollouts_farther_from_a_disc():
     goal = jnp.array([20.0, CY], jnp.float32)
     sensed = jnp.zeros((w.max_unknown,), bool)
     gap = {}
-    for label, over in (("none", {}), ("margin", {"moving_margin": 0.5}),
-                        ("rate", {"moving_margin_rate": 0.2})):
+    assert default_config("qbot2e").moving_margin == 0.2                # in NAV_FIXES
+    for label, over in (("none", {"moving_margin": 0.0}), ("margin", {"moving_margin": 0.5}),
+                        ("rate", {"moving_margin": 0.0, "moving_margin_rate": 0.2})):
         _, _, info = jitted_step(default_config("qbot2e", **over))(w, st, goal, 0.0, sensed)
         traj = np.asarray(info.trajectory)[:, :2]
         gap[label] = float(np.min(np.hypot(*(traj - [12.5, CY]).T)))
     assert gap["margin"] > gap["none"] + 0.1 and gap["rate"] > gap["none"] + 0.1
     with pytest.raises(InputError, match="moving_margin"):
         default_config(moving_margin=-0.1)
+
+
+def test_stalled_subgoal_is_dropped_but_never_the_goal():
+    # subgoal_skip_stalled (a navigation fix): with no progress towards the current subgoal for
+    # longer than the limit, the next target takes over; towards the goal nothing is skipped
+    from ghho_jax.dwa.episode import initial_state, step_fn
+
+    w = world_of(empty())
+    goal = jnp.array([40.0, CY], jnp.float32)
+    subs = jnp.array([[20.0, CY + 8.0], [30.0, CY + 8.0]], jnp.float32)
+    assert default_config("qbot2e").subgoal_skip_stalled == 8.0       # in NAV_FIXES
+    cfg = default_config("qbot2e", subgoal_switch="radius")           # no line-of-sight switch
+    start = jnp.array([10.0, CY, 0.0, 0.0, 0.0], jnp.float32)
+
+    steps = {}
+
+    def first_target(config, k, stalled_for):
+        s = initial_state(config, w, start, goal, subs, 2)
+        s = s._replace(k=jnp.int32(k), t=jnp.float32(30.0), t_best=jnp.float32(30.0 - stalled_for))
+        if config not in steps:
+            steps[config] = jax.jit(step_fn(config, w, goal, subs, 2, 10))
+        return int(steps[config](s, 0)[1].target)
+
+    assert first_target(cfg, 0, 5.0) == 0                     # not stalled long enough
+    assert first_target(cfg, 0, 9.0) == 1                     # stalled: the next subgoal
+    assert first_target(cfg, 1, 9.0) == 2                     # the last subgoal: then the goal
+    assert first_target(cfg, 2, 9.0) == 2                     # the goal is never dropped
+    assert first_target(cfg.replace(subgoal_skip_stalled=0.0), 0, 9.0) == 0   # option off

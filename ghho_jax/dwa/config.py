@@ -97,6 +97,17 @@ weight turned negative and the robot fled along the border until "stuck".
   known map and the sensed boxes is below the robot radius (a sensed box covers it) is dropped
   (never the goal). No gain on 64 random scenarios (60 vs 61 with replanning, 42 vs 43 without),
   and with it the named dynamic-1 ended stuck.
+  Session 6, 200 static paper-50 scenarios with the later fixes: 145 against 144 reached.
+* ``subgoal_skip_stalled`` = 8 s (session 6): a subgoal towards which the robot has made no
+  progress (``stuck_progress``) for 8 s is dropped and the next one becomes the target; the goal
+  never is, so the stuck rule (20 s) still ends hopeless episodes. ``eval/failure_analysis.py`` on
+  200 static paper-50 scenarios had found 32 of the 41 failures that a local planner could have
+  avoided (way round within 3 m of the route) to be *orbits*: the robot circled at full speed,
+  >= 2 turns in its last 20 s, round a key point covered by an unknown box or cut off behind one
+  (the heading term pulls towards it, the sector term and the dynamic weighting push away).
+  Same 200 scenarios (seeds 10000-10199, GHHO 20 x 40, QBot 2e), ``ghho-dwa``: 144 -> 174
+  reached (33 gained, 3 lost; 5 s: 173), 0 collisions; the dynamic suite's 200 (the same +
+  2 moving discs): 139 -> 166 reached, 9 -> 9 collisions.
 Measured on 64 random static paper-50 scenarios (3 passable unknown boxes, QBot 2e, the any-angle
 optimum as the global path, so that only the local planner differs): the fixes of session 2 alone
 reached the goal in 29/64; each of these changed it by at most a few scenarios, together 37/64
@@ -112,15 +123,16 @@ of the route; the way round runs through another corridor, out of any local plan
   ``ghho-dwa-replan`` failures on 200 static paper-50 scenarios; replanning could not move them).
   200 static paper-50 scenarios, GHHO 20 x 40: ``ghho-dwa`` 137 -> 144 reached (9 gained, 2
   lost), ``ghho-dwa-replan`` 196 -> 200. The paper's figure tests (Figs. 6, 7) pass either way.
-* ``moving_margin`` / ``moving_margin_rate`` (session 6; options, 0 = off, not in ``NAV_FIXES``):
+* ``moving_margin`` = 0.2 m (session 6; ``moving_margin_rate``, an option, stays 0):
   in the rollouts a sensed moving obstacle's footprint grows by ``moving_margin + rate * t``
   (m; ``t`` the prediction time). The constant-velocity prediction is wrong where a disc turns
   back at the end of its sweep, and the at-fault collisions of the dynamic suite were discs coming
   in from the side at 60-120 deg while the robot braked too late. 200 dynamic paper-50 scenarios
   (seeds 10000-10199, GHHO 20 x 40, QBot 2e), ``ghho-dwa`` reached / at-fault collisions:
-  off 139 / 9; ``moving_margin`` = 0.2 m: 130 / 4; ``moving_margin_rate`` = 0.1 m/s: 130 / 7
-  (``dwa`` on the same scenarios: 111 / 5). Fewer collisions for fewer arrivals: a trade-off,
-  so it stays an option.
+  off 139 / 9; ``moving_margin`` = 0.1 m: 129 / 7; 0.2 m: 130 / 4; ``moving_margin_rate`` =
+  0.1 m/s: 130 / 7
+  (``dwa`` on the same scenarios: 111 / 5). Alone it trades arrivals for collisions; together
+  with ``subgoal_skip_stalled`` it costs none: 166 / 9 without the margin, **169 / 4** with it.
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -220,6 +232,7 @@ class DWAConfig:
     subgoal_clearance: float = 0.0    # key points with less known-map clearance (m) move to the
     #                                   nearest point that has it (navigation fix; 0 = off)
     subgoal_skip_blocked: bool = False  # drop a subgoal covered by a sensed box (navigation fix)
+    subgoal_skip_stalled: float = 0.0  # option: drop a subgoal approached without progress this long (s)
     subgoal_spacing: float = 0.0      # legs of the key-point polyline longer than this (m) get
     #                                   evenly spaced intermediate subgoals (navigation fix; 0 = off)
     subgoal_radius: float = 1.0
@@ -277,7 +290,7 @@ class DWAConfig:
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
-                  "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin",
+                  "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin", "subgoal_skip_stalled",
                   "moving_margin_rate"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
@@ -324,7 +337,8 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 #: Navigation fixes beyond the paper (module docstring), on by default for the improved variant.
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
-                 subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True)
+                 subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True,
+                 subgoal_skip_stalled=8.0, moving_margin=0.2)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 

@@ -203,6 +203,12 @@ def step_fn(config: DWAConfig, world: World, goal: Any, subgoals: Any, n_subgoal
         pose = s.robot[:3]
         sensed = sense(world, pose, s.sensed, cfg.sensor_range, cfg.sensor_fov)
         k = advance_subgoal(cfg, world, pose, sensed, subgoals, n_sub, goal, s.k)
+        if cfg.subgoal_skip_stalled > 0:
+            # option (config docstring): a subgoal the robot has made no progress towards for
+            # subgoal_skip_stalled seconds (an orbit round a key point behind or under an unknown
+            # box) is dropped; the goal never is, so the stuck rule still ends hopeless episodes
+            stalled = (k == s.k) & (k < n_sub) & ((s.t - s.t_best) > cfg.subgoal_skip_stalled)
+            k = k + stalled.astype(jnp.int32)
         switch = k != s.k
         tgt = _target(subgoals, n_sub, goal, k)
         d_tgt = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
