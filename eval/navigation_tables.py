@@ -148,6 +148,7 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
         # scenarios whose way round stays within corridor_width of the known route (the rest
         # need a detour through another corridor: scenarios.corridor_passable)
         local = [corridor_passable(sc, args.corridor_width) for sc in scenarios]
+        n_local = sum(local)
         print(f"[{kind} {Path(spec).stem}] {len(scenarios)} scenarios + optima in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
         for planner in args.planners:
@@ -173,9 +174,9 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
                 "time_s": sm["time_s"]["mean"], "time_ci": sm["time_s"]["ci95"],
                 "length_over_opt": ov["mean"], "length_over_opt_ci": ov["ci95"],
                 "failures": json.dumps(reasons, sort_keys=True),
-                "in_corridor": int(sum(local)),
-                "success_in_corridor": n_in / max(sum(local), 1),
-                "success_in_corridor_ci": list(wilson_interval(n_in, int(sum(local)))),
+                "in_corridor": n_local,
+                "success_in_corridor": n_in / max(n_local, 1),
+                "success_in_corridor_ci": list(wilson_interval(n_in, n_local)),
                 "wall_s": time.perf_counter() - t0,
             })
             print(rows[-1], flush=True)

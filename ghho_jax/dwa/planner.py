@@ -289,10 +289,12 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     box_mask = sensed & world.box_valid
     c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
     c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
-    if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0:
-        # option (config docstring): the constant-velocity prediction is wrong where a disc
-        # turns back or is seen late, so its footprint grows with the prediction time
-        c_moving = c_moving - (cfg.moving_margin + cfg.moving_margin_rate * ks)[None, :]
+    # option (config docstring): the constant-velocity prediction is wrong where a disc turns
+    # back or is seen late, so its footprint grows with the prediction time (None: no op traced)
+    margin_k = (cfg.moving_margin + cfg.moving_margin_rate * ks
+                if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0 else None)   # (K,)
+    if margin_k is not None:
+        c_moving = c_moving - margin_k[None, :]
     gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
     v, w = jnp.repeat(vs, nw), jnp.tile(ws, nv)
@@ -314,8 +316,8 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # them into the reduction
     end_x, end_y = gx[:, -1], gy[:, -1]
     end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
-    if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0:
-        end_moving = end_moving - (cfg.moving_margin + cfg.moving_margin_rate * k_steps * cfg.dt)
+    if margin_k is not None:
+        end_moving = end_moving - margin_k[-1]
     end_gap = jnp.minimum(
         jnp.minimum(c_known[:, -1], box_distance_xy(end_x, end_y, world.boxes, box_mask)),
         end_moving) - cfg.radius
