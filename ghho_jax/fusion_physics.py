@@ -152,7 +152,7 @@ def _control_fn(config: Any):
     import jax
     import jax.numpy as jnp
 
-    from ghho_jax.dwa.episode import advance_subgoal
+    from ghho_jax.dwa.episode import advance_subgoal, aim_target
     from ghho_jax.dwa.planner import dwa_step
     from ghho_jax.dwa.world import sense
 
@@ -175,7 +175,8 @@ def _control_fn(config: Any):
         best_d = jnp.where(switch, d, best_d)
         t_best = jnp.where(switch, t, t_best)
         robot = jnp.concatenate([pose, vel.astype(jnp.float32)])
-        v, w, _ = dwa_step(cfg, world, robot, tgt, t, sensed)
+        aim = aim_target(cfg, world, pose, sensed, subs, n_sub, goal, k)
+        v, w, _ = dwa_step(cfg, world, robot, aim, t, sensed)
         return jnp.stack([v, w]), k, sensed, best_d, t_best, tgt
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, None, 0, 0, 0, 0, 0, 0)))

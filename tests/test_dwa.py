@@ -568,3 +568,54 @@ def test_stalled_subgoal_is_dropped_but_never_the_goal():
     assert first_target(cfg, 1, 9.0) == 2                     # the last subgoal: then the goal
     assert first_target(cfg, 2, 9.0) == 2                     # the goal is never dropped
     assert first_target(cfg.replace(subgoal_skip_stalled=0.0), 0, 9.0) == 0   # option off
+
+
+def test_detour_target_goes_round_a_sensed_wall_and_is_off_by_default():
+    # subgoal_detour (option): a target hidden behind a sensed wall is replaced by the cheapest
+    # cell of a local wavefront within detour_lookahead -- past the wall's end, never through it
+    from ghho_jax.dwa.episode import aim_target, detour_target
+
+    # a 1 m thick wall 6 m long across the line robot -> target, open at its top end
+    w = world_of(empty(), unknown_boxes=[[24.0, CY - 4.0, 25.0, CY + 2.0]])
+    cfg = default_config("qbot2e")
+    assert cfg.subgoal_detour == 0                                     # not in NAV_FIXES
+    det = cfg.replace(subgoal_detour=21)
+    pose = jnp.array([22.5, CY, 0.0], jnp.float32)
+    target = jnp.array([28.0, CY], jnp.float32)
+    sensed = jnp.array([True])
+    p = np.asarray(detour_target(det, w, pose, sensed, target))
+    assert np.hypot(*(p - np.asarray(pose[:2]))) <= det.detour_lookahead + 1e-4
+    assert p[1] > CY + 0.5                                             # up, towards the open end
+    subs = jnp.array([[28.0, CY]], jnp.float32)
+    goal = jnp.array([40.0, CY], jnp.float32)
+    aim = np.asarray(aim_target(det, w, pose, sensed, subs, jnp.asarray(1), goal, jnp.asarray(0)))
+    np.testing.assert_allclose(aim, p, atol=1e-5)                      # hidden: the detour
+    # unsensed wall: the target is in sight, aimed at directly; option off: always the target
+    aim = aim_target(det, w, pose, jnp.array([False]), subs, jnp.asarray(1), goal, jnp.asarray(0))
+    np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
+    aim = aim_target(cfg, w, pose, sensed, subs, jnp.asarray(1), goal, jnp.asarray(0))
+    np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
+
+
+def test_regress_heads_for_the_skipped_subgoal_round_a_box():
+    # subgoal_regress (option): target k hidden by a sensed box -> the latest earlier subgoal
+    # in sight and not yet passed; the index k is left alone
+    from ghho_jax.dwa.episode import aim_target
+
+    w = world_of(empty(), unknown_boxes=[[27.0, CY - 2.0, 28.0, CY + 1.0]])
+    cfg = default_config("qbot2e", subgoal_regress=4)
+    pose = jnp.array([20.0, CY, 0.0], jnp.float32)
+    # the route bends round the box's top end: 0 behind the robot, 1 and 2 above the box, 3 past it
+    subs = jnp.array([[18.0, CY], [25.0, CY + 2.0], [27.5, CY + 2.5], [32.0, CY]], jnp.float32)
+    goal = jnp.array([40.0, CY], jnp.float32)
+
+    def aim(k, sensed):
+        return np.asarray(aim_target(cfg, w, pose, jnp.array([sensed]), subs, jnp.asarray(4), goal,
+                                     jnp.asarray(k)))
+
+    np.testing.assert_allclose(aim(3, True), [27.5, CY + 2.5])         # 3 hidden: back to 2
+    np.testing.assert_allclose(aim(3, False), [32.0, CY])              # box not sensed: 3
+    np.testing.assert_allclose(aim(1, True), [25.0, CY + 2.0])         # 1 in sight: itself
+    np.testing.assert_allclose(
+        np.asarray(aim_target(cfg.replace(subgoal_regress=0), w, pose, jnp.array([True]), subs,
+                              jnp.asarray(4), goal, jnp.asarray(3))), [32.0, CY])

@@ -115,6 +115,25 @@ reached the goal in 29/64; each of these changed it by at most a few scenarios, 
 the noise of 64 scenarios, so the paper's rule stays; replanning variant 60/64). Most remaining failures are unknown boxes that close a 1-cell corridor
 of the route; the way round runs through another corridor, out of any local planner's reach
 (docs/benchmarks.md).
+* ``subgoal_regress`` = R (session 7, an option, OFF in ``NAV_FIXES``;
+  :func:`ghho_jax.dwa.episode.aim_target`): while target ``k`` is out of line of sight and
+  farther than ``subgoal_pass_radius``, head for the latest of the R earlier subgoals in sight and
+  not yet passed. The "visible" switch may jump many subgoals ahead on the known map (seed 10043
+  jumped from subgoal 23 to the goal) and a box sensed later hides the new target; the skipped
+  subgoals held the way round. 200 static paper-50 scenarios (seeds 10000-10199, GHHO 20 x 40,
+  QBot 2e), ``ghho-dwa``: 174 -> 178 reached with R = 4 (12 gained, 8 lost; without the
+  not-passed filter also 178; R = 8: 173). Within the run-to-run spread of a 200-scenario suite,
+  so it stays off.
+* ``subgoal_detour`` = N (session 7, an option, OFF in ``NAV_FIXES``;
+  :func:`ghho_jax.dwa.episode.detour_target`): while target ``k`` is out of line of sight, DWA
+  heads for the cheapest cell within ``detour_lookahead`` (1.5 m) of a local N x N wavefront
+  (``detour_cell`` = 0.5 m cells, free when the clearance to the known map and the sensed boxes
+  is at least ``radius + detour_margin``) whose sources are the window's border cells and the
+  target's cell, valued at their straight-line distance to the target. Same 200 scenarios, N =
+  21 (a 10.5 m window): 174 -> 178 reached (18 gained -- orbits behind boxes, the goal jumped to
+  past a box -- and 14 lost: the robot circles the waypoint in front of a box that closes a
+  corridor, where without it the stall rule had let it wander into the way round); with a 2.5 m
+  lookahead 172. The episodes run ~25% longer (221 s against 179 s for the 200). Stays off.
 * ``trap_target_ahead`` (session 5): the dynamic weighting only while the (sub)goal lies within
   90 deg of the heading. The continuity fan's axis is the heading, so with the target behind the
   robot the "continuous obstacle" is a wall in front that is not between robot and target; the
@@ -233,6 +252,12 @@ class DWAConfig:
     #                                   nearest point that has it (navigation fix; 0 = off)
     subgoal_skip_blocked: bool = False  # drop a subgoal covered by a sensed box (navigation fix)
     subgoal_skip_stalled: float = 0.0  # option: drop a subgoal approached without progress this long (s)
+    subgoal_regress: int = 0          # option: while the target is hidden, head for the latest
+    #                                   visible one of this many earlier subgoals (episode.aim_target)
+    subgoal_detour: int = 0           # option: N x N local wavefront round a hidden target (0 = off)
+    detour_cell: float = 0.5          # its cell size (m)
+    detour_margin: float = 0.05       # clearance beyond the radius for a free cell (m)
+    detour_lookahead: float = 1.5     # the waypoint is the cheapest cell this close (m)
     subgoal_spacing: float = 0.0      # legs of the key-point polyline longer than this (m) get
     #                                   evenly spaced intermediate subgoals (navigation fix; 0 = off)
     subgoal_radius: float = 1.0
@@ -286,12 +311,12 @@ class DWAConfig:
         for f in ("radius", "v_max", "w_max", "acc_v", "acc_w", "brake_v", "brake_w", "v_res",
                   "w_res", "dt", "horizon", "sector_k", "sector_delta", "sector_tau",
                   "sensor_range", "sensor_fov", "subgoal_radius", "goal_tolerance", "stuck_time",
-                  "clearance_cap"):
+                  "clearance_cap", "detour_cell", "detour_lookahead"):
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
                   "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin", "subgoal_skip_stalled",
-                  "moving_margin_rate"):
+                  "moving_margin_rate", "detour_margin"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))
@@ -305,7 +330,7 @@ class DWAConfig:
             raise InputError("horizon", self.horizon, f"must be >= dt={self.dt}")
         for f, lo in (("n_v", 0), ("n_w", 0), ("sector_rays", 3), ("ray_iters", 1),
                       ("trap_rays", 2), ("trap_min_run", 1), ("los_samples", 2),
-                      ("subgoal_lookahead", 1)):
+                      ("subgoal_lookahead", 1), ("subgoal_regress", 0), ("subgoal_detour", 0)):
             check_number(f, getattr(self, f), integer=True, minimum=lo)
         if self.trap_min_run > self.trap_rays:
             raise InputError("trap_min_run", self.trap_min_run,

@@ -98,6 +98,98 @@ def _target(subgoals: Any, n_sub: Any, goal: Any, k: Any) -> Any:
     return jnp.where(k < n_sub, subgoals[jnp.clip(k, 0, max(s - 1, 0))], goal)
 
 
+def _visible(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: Any, n_sub: Any,
+             goal: Any, js: Any) -> Any:
+    """(J,) bool: targets ``js`` (index ``n_sub`` and beyond is the goal) in clear line of sight
+    from ``pose`` -- the exact known-map segment test plus a clearance of at least ``radius +
+    subgoal_los_margin`` to the known map and the sensed boxes
+    (:func:`ghho_jax.dwa.planner.line_of_sight`)."""
+    los_cfg = cfg.replace(radius=cfg.radius + cfg.subgoal_los_margin) \
+        if cfg.subgoal_los_margin > 0 else cfg
+    s = subgoals.shape[0]
+    is_sub = (js < n_sub)[:, None]
+    pts = jnp.where(is_sub, subgoals[jnp.clip(js, 0, max(s - 1, 0))], goal)
+
+    def dist(px, py):
+        return static_clearance_xy(world, px, py, sensed)
+
+    # key points of any-angle paths lie ON obstacle corners (clearance 0): the segment is
+    # tested up to 2 radii short of the key point (the robot passes near it, never on it);
+    # the goal itself is tested in full
+    xy = pose[:2]
+    seg = pts - xy[None, :]
+    ln = jnp.sqrt(jnp.sum(seg * seg, axis=1, keepdims=True))
+    short = jnp.where(is_sub, jnp.maximum(ln - 2.0 * cfg.radius, 0.0) / jnp.maximum(ln, 1e-6), 1.0)
+    ends = xy[None, :] + seg * short
+    return jax.vmap(lambda p: line_of_sight(los_cfg, world, xy, p, dist))(ends)
+
+
+def aim_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: Any, n_sub: Any,
+               goal: Any, k: Any) -> Any:
+    """(2,) the point DWA heads for this step: target ``k`` (:func:`advance_subgoal`).
+
+    ``subgoal_regress`` = R > 0 (option, config docstring): when target ``k`` is out of line of
+    sight (:func:`_visible`; typically a box sensed after the "visible" switch had jumped ahead
+    hides it) and farther than ``subgoal_pass_radius``, the robot heads for the latest of the R
+    earlier subgoals that is in sight and not yet passed (the robot is short of the line through
+    it perpendicular to the next leg): the route round the box that the jump had skipped. The
+    index ``k`` itself (switching, progress, the stall rule) is unchanged."""
+    tgt = _target(subgoals, n_sub, goal, k)
+    if cfg.subgoal_detour > 0:
+        hidden = ~_visible(cfg, world, pose, sensed, subgoals, n_sub, goal, k[None])[0]
+        return jnp.where(hidden, detour_target(cfg, world, pose, sensed, tgt), tgt)
+    if cfg.subgoal_regress <= 0:
+        return tgt
+    js = k - jnp.arange(cfg.subgoal_regress + 1, dtype=jnp.int32)
+    pts = jax.vmap(lambda j: _target(subgoals, n_sub, goal, j))(js)
+    nxt = jax.vmap(lambda j: _target(subgoals, n_sub, goal, j + 1))(js)
+    ahead = jnp.sum((pose[:2][None, :] - pts) * (nxt - pts), axis=1) <= 0
+    vis = _visible(cfg, world, pose, sensed, subgoals, n_sub, goal, js)
+    d = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
+    back = (vis & ahead & (js >= 0))[1:]
+    hidden = ~vis[0] & (d > cfg.subgoal_pass_radius) & jnp.any(back)
+    return jnp.where(hidden, pts[1 + jnp.argmax(back)], tgt)
+
+
+def detour_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, target: Any) -> Any:
+    """(2,) a waypoint round what hides ``target``: ``subgoal_detour`` option (config docstring).
+
+    A local wavefront on an N x N grid (N = ``subgoal_detour``, cells of ``detour_cell`` m)
+    centred on the robot: a cell is free when its centre has at least ``radius + detour_margin``
+    clearance to the known map and the sensed boxes. Sources are the free border cells and the
+    cell holding the target, each valued at its straight-line distance to the target; 2N
+    relaxation sweeps over the 8 neighbours give every free cell its cost-to-target (path
+    inside the window + straight line beyond it). The waypoint is the cell of least cost within
+    ``detour_lookahead`` of the robot (the target itself when no such cell is reachable)."""
+    n = int(cfg.subgoal_detour)
+    h = float(cfg.detour_cell)
+    offs = (jnp.arange(n, dtype=jnp.float32) - (n - 1) / 2.0) * h
+    gx = pose[0] + jnp.broadcast_to(offs[None, :], (n, n))
+    gy = pose[1] + jnp.broadcast_to(offs[:, None], (n, n))
+    free = static_clearance_xy(world, gx, gy, sensed) >= cfg.radius + cfg.detour_margin
+    to_target = jnp.sqrt((gx - target[0]) ** 2 + (gy - target[1]) ** 2)
+    edge = jnp.zeros((n, n), bool).at[0, :].set(True).at[-1, :].set(True) \
+        .at[:, 0].set(True).at[:, -1].set(True)
+    inf = jnp.float32(1e9)
+    cost = jnp.where(free & (edge | (to_target <= h)), to_target, inf)
+    steps = [(dy, dx, h * math.hypot(dy, dx)) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+             if dy or dx]
+
+    def sweep(c, _):
+        p = jnp.pad(c, 1, constant_values=inf)
+        best = c
+        for dy, dx, w in steps:
+            best = jnp.minimum(best, p[1 + dy:1 + dy + n, 1 + dx:1 + dx + n] + w)
+        return jnp.where(free, best, inf), None
+
+    cost, _ = lax.scan(sweep, cost, None, length=2 * n)
+    near = jnp.sqrt(offs[None, :] ** 2 + offs[:, None] ** 2) <= cfg.detour_lookahead
+    pick = jnp.where(near, cost, inf).ravel()
+    i = jnp.argmin(pick)
+    ok = pick[i] < inf / 2
+    return jnp.where(ok, jnp.stack([gx.ravel()[i], gy.ravel()[i]]), target)
+
+
 def advance_subgoal(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: Any,
                     n_sub: Any, goal: Any, k: Any) -> Any:
     """The target index after this step's switch (index ``n_sub`` is the goal).
@@ -111,25 +203,8 @@ def advance_subgoal(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoa
     d = jnp.sqrt(jnp.sum((_target(subgoals, n_sub, goal, k) - pose[:2]) ** 2))
     k_new = k + ((k < n_sub) & (d < cfg.subgoal_radius)).astype(jnp.int32)
     if cfg.subgoal_switch == "visible":
-        los_cfg = cfg.replace(radius=cfg.radius + cfg.subgoal_los_margin) \
-            if cfg.subgoal_los_margin > 0 else cfg
         js = k + 1 + jnp.arange(cfg.subgoal_lookahead, dtype=jnp.int32)
-        s = subgoals.shape[0]
-        pts = jnp.where((js < n_sub)[:, None], subgoals[jnp.clip(js, 0, max(s - 1, 0))], goal)
-
-        def dist(px, py):
-            return static_clearance_xy(world, px, py, sensed)
-
-        # key points of any-angle paths lie ON obstacle corners (clearance 0): the segment is
-        # tested up to 2 radii short of the key point (the robot passes near it, never on it);
-        # the goal itself is tested in full
-        xy = pose[:2]
-        seg = pts - xy[None, :]
-        ln = jnp.sqrt(jnp.sum(seg * seg, axis=1, keepdims=True))
-        short = jnp.where((js < n_sub)[:, None],
-                          jnp.maximum(ln - 2.0 * cfg.radius, 0.0) / jnp.maximum(ln, 1e-6), 1.0)
-        ends = xy[None, :] + seg * short
-        vis = jax.vmap(lambda p: line_of_sight(los_cfg, world, xy, p, dist))(ends)
+        vis = _visible(cfg, world, pose, sensed, subgoals, n_sub, goal, js)
         far = jnp.max(jnp.where(vis & (js <= n_sub), js, -1))
         # passed: within subgoal_pass_radius and beyond the line through the key point that is
         # perpendicular to the next leg of the path
@@ -212,10 +287,11 @@ def step_fn(config: DWAConfig, world: World, goal: Any, subgoals: Any, n_subgoal
         switch = k != s.k
         tgt = _target(subgoals, n_sub, goal, k)
         d_tgt = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
+        aim = aim_target(cfg, world, pose, sensed, subgoals, n_sub, goal, k)
         best_d = jnp.where(switch, d_tgt, s.best_d)
         t_best = jnp.where(switch, s.t, s.t_best)
 
-        v, w, info = dwa_step(cfg, world, s.robot, tgt, s.t, sensed)
+        v, w, info = dwa_step(cfg, world, s.robot, aim, s.t, sensed)
         x, y, th = pose[0], pose[1], pose[2]
         nx = x + v * jnp.cos(th) * cfg.dt              # Eq. (14)
         ny = y + v * jnp.sin(th) * cfg.dt              # Eq. (15)

@@ -146,7 +146,7 @@ class DWAController:
         import jax
         import jax.numpy as jnp
 
-        from ghho_jax.dwa.episode import advance_subgoal
+        from ghho_jax.dwa.episode import advance_subgoal, aim_target
         from ghho_jax.dwa.planner import dwa_step
         from ghho_jax.dwa.world import sense
 
@@ -155,15 +155,11 @@ class DWAController:
         def one(world, pose, vel, t, goal, subs, n_sub, k, sensed):
             pose = pose.astype(jnp.float32)
             sensed = sense(world, pose, sensed, cfg.sensor_range, cfg.sensor_fov)
-
-            def target(k):
-                s = subs.shape[0]
-                return jnp.where(k < n_sub, subs[jnp.clip(k, 0, s - 1)], goal)
-
             # the episode's switching rule (radius, or visible/passed: DWAConfig.subgoal_switch)
             k = advance_subgoal(cfg, world, pose, sensed, subs, n_sub, goal, k)
             robot = jnp.concatenate([pose, vel.astype(jnp.float32)])
-            v, w, _ = dwa_step(cfg, world, robot, target(k), t.astype(jnp.float32), sensed)
+            aim = aim_target(cfg, world, pose, sensed, subs, n_sub, goal, k)
+            v, w, _ = dwa_step(cfg, world, robot, aim, t.astype(jnp.float32), sensed)
             return jnp.stack([v, w]), k, sensed
 
         act, k, sensed = jax.vmap(one)(self.world, obs.pose, obs.vel, obs.t, obs.goal,
