@@ -39,17 +39,11 @@ sys.path.insert(0, str(ROOT))
 
 from ghho_jax.errors import InputError  # noqa: E402
 from ghho_jax.fusion import NAV_PLANNERS, navigate_batch  # noqa: E402
+from ghho_jax.geometry import point_segment_distance  # noqa: E402
 from ghho_jax.maps import load_map  # noqa: E402
 from ghho_jax.scenarios import _known_path, corridor_passable, random_scenario  # noqa: E402
 
 CLASSES = ("collision", "global", "corridor_closed", "orbit", "wedged", "off_route", "other")
-
-
-def distance_to_polyline(p: np.ndarray, path: np.ndarray) -> float:
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    t = np.clip(np.sum((p - a) * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0.0, 1.0)
-    return float(np.min(np.hypot(*(a + t[:, None] * ab - p).T)))
 
 
 def classify(episode: dict, scenario, trace: dict, dt: float, radius: float, args) -> str:
@@ -69,7 +63,7 @@ def classify(episode: dict, scenario, trace: dict, dt: float, radius: float, arg
     gm = scenario.grid_map
     end = np.array([trace["x"][valid][-1], trace["y"][valid][-1]])
     route = gm.to_world(_known_path(gm, scenario.start, scenario.goal))     # cell centres
-    if distance_to_polyline(end, route) > 2.0:
+    if np.min(point_segment_distance(end, route[:-1], route[1:])) > 2.0:
         return "off_route"
     return "other"
 

@@ -152,15 +152,11 @@ def _control_fn(config: Any):
     import jax
     import jax.numpy as jnp
 
-    from ghho_jax.dwa.episode import advance_subgoal, aim_target
+    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target
     from ghho_jax.dwa.planner import dwa_step
     from ghho_jax.dwa.world import sense
 
     cfg = config
-
-    def target(subs, n_sub, goal, k):
-        s = subs.shape[0]
-        return jnp.where(k < n_sub, subs[jnp.clip(k, 0, s - 1)], goal)
 
     def one(world, pose, vel, t, goal, subs, n_sub, k, sensed, best_d, t_best):
         pose = pose.astype(jnp.float32)
@@ -170,7 +166,7 @@ def _control_fn(config: Any):
         k_new = advance_subgoal(cfg, world, pose, sensed, subs, n_sub, goal, k)
         switch = k_new != k
         k = k_new
-        tgt = target(subs, n_sub, goal, k)
+        tgt = _target(subs, n_sub, goal, k)
         d = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
         best_d = jnp.where(switch, d, best_d)
         t_best = jnp.where(switch, t, t_best)

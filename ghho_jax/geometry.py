@@ -293,19 +293,21 @@ def segment_square_distance(a: np.ndarray, b: np.ndarray, lo: np.ndarray) -> np.
         q = np.maximum(np.maximum(lo - p, p - hi), 0.0)
         return np.hypot(q[..., 0], q[..., 1])
 
-    dd = np.maximum((d ** 2).sum(-1), 1e-300)
-
-    def point_segment(p):
-        t = np.clip(((p - a) * d).sum(-1) / dd, 0.0, 1.0)
-        e = p - (a + t[..., None] * d)
-        return np.hypot(e[..., 0], e[..., 1])
-
     corners = [lo, hi, np.concatenate([lo[..., :1], hi[..., 1:]], -1),
                np.concatenate([hi[..., :1], lo[..., 1:]], -1)]
     dist = np.minimum(point_box(a), point_box(b))
     for c in corners:
-        dist = np.minimum(dist, point_segment(c))
+        dist = np.minimum(dist, point_segment_distance(c, a, b))
     return np.where(intersects, 0.0, dist)
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` to segments ``a-b`` (all ``(..., 2)``, NumPy broadcasting)."""
+    p, a, b = np.asarray(p, float), np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    t = np.clip(((p - a) * d).sum(-1) / np.maximum((d ** 2).sum(-1), 1e-300), 0.0, 1.0)
+    e = p - (a + t[..., None] * d)
+    return np.hypot(e[..., 0], e[..., 1])
 
 
 def _segment_square_distance(a: np.ndarray, b: np.ndarray, lo: np.ndarray) -> np.ndarray:

@@ -95,7 +95,7 @@ class EpisodeResult(NamedTuple):
 
 def _target(subgoals: Any, n_sub: Any, goal: Any, k: Any) -> Any:
     s = subgoals.shape[0]
-    return jnp.where(k < n_sub, subgoals[jnp.clip(k, 0, max(s - 1, 0))], goal)
+    return jnp.where(jnp.asarray(k < n_sub)[..., None], subgoals[jnp.clip(k, 0, max(s - 1, 0))], goal)
 
 
 def _visible(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: Any, n_sub: Any,
@@ -106,9 +106,8 @@ def _visible(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: Any
     (:func:`ghho_jax.dwa.planner.line_of_sight`)."""
     los_cfg = cfg.replace(radius=cfg.radius + cfg.subgoal_los_margin) \
         if cfg.subgoal_los_margin > 0 else cfg
-    s = subgoals.shape[0]
     is_sub = (js < n_sub)[:, None]
-    pts = jnp.where(is_sub, subgoals[jnp.clip(js, 0, max(s - 1, 0))], goal)
+    pts = _target(subgoals, n_sub, goal, js)
 
     def dist(px, py):
         return static_clearance_xy(world, px, py, sensed)
@@ -133,7 +132,10 @@ def aim_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: A
     hides it) and farther than ``subgoal_pass_radius``, the robot heads for the latest of the R
     earlier subgoals that is in sight and not yet passed (the robot is short of the line through
     it perpendicular to the next leg): the route round the box that the jump had skipped. The
-    index ``k`` itself (switching, progress, the stall rule) is unchanged."""
+    index ``k`` itself (switching, progress, the stall rule) is unchanged.
+
+    ``subgoal_detour`` = N > 0 (option): when target ``k`` is out of line of sight, the robot
+    heads for :func:`detour_target`'s waypoint round what hides it."""
     tgt = _target(subgoals, n_sub, goal, k)
     if cfg.subgoal_detour > 0:
         hidden = ~_visible(cfg, world, pose, sensed, subgoals, n_sub, goal, k[None])[0]
@@ -141,8 +143,8 @@ def aim_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoals: A
     if cfg.subgoal_regress <= 0:
         return tgt
     js = k - jnp.arange(cfg.subgoal_regress + 1, dtype=jnp.int32)
-    pts = jax.vmap(lambda j: _target(subgoals, n_sub, goal, j))(js)
-    nxt = jax.vmap(lambda j: _target(subgoals, n_sub, goal, j + 1))(js)
+    pts = _target(subgoals, n_sub, goal, js)
+    nxt = _target(subgoals, n_sub, goal, js + 1)
     ahead = jnp.sum((pose[:2][None, :] - pts) * (nxt - pts), axis=1) <= 0
     vis = _visible(cfg, world, pose, sensed, subgoals, n_sub, goal, js)
     d = jnp.sqrt(jnp.sum((tgt - pose[:2]) ** 2))
@@ -163,13 +165,13 @@ def detour_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, target: 
     ``detour_lookahead`` of the robot (the target itself when no such cell is reachable)."""
     n = int(cfg.subgoal_detour)
     h = float(cfg.detour_cell)
-    offs = (jnp.arange(n, dtype=jnp.float32) - (n - 1) / 2.0) * h
+    offs = ((np.arange(n) - (n - 1) / 2.0) * h).astype(np.float32)
     gx = pose[0] + jnp.broadcast_to(offs[None, :], (n, n))
     gy = pose[1] + jnp.broadcast_to(offs[:, None], (n, n))
     free = static_clearance_xy(world, gx, gy, sensed) >= cfg.radius + cfg.detour_margin
     to_target = jnp.sqrt((gx - target[0]) ** 2 + (gy - target[1]) ** 2)
-    edge = jnp.zeros((n, n), bool).at[0, :].set(True).at[-1, :].set(True) \
-        .at[:, 0].set(True).at[:, -1].set(True)
+    edge = np.zeros((n, n), bool)
+    edge[[0, -1], :] = edge[:, [0, -1]] = True
     inf = jnp.float32(1e9)
     cost = jnp.where(free & (edge | (to_target <= h)), to_target, inf)
     steps = [(dy, dx, h * math.hypot(dy, dx)) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
@@ -183,7 +185,7 @@ def detour_target(cfg: DWAConfig, world: World, pose: Any, sensed: Any, target: 
         return jnp.where(free, best, inf), None
 
     cost, _ = lax.scan(sweep, cost, None, length=2 * n)
-    near = jnp.sqrt(offs[None, :] ** 2 + offs[:, None] ** 2) <= cfg.detour_lookahead
+    near = np.hypot(offs[None, :], offs[:, None]) <= cfg.detour_lookahead
     pick = jnp.where(near, cost, inf).ravel()
     i = jnp.argmin(pick)
     ok = pick[i] < inf / 2
