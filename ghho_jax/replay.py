@@ -122,7 +122,7 @@ def _replay_fn(config: Any, rule: str, every: int, keep: tuple[int, ...], sector
     import jax.numpy as jnp
     from jax import lax
 
-    from ghho_jax.dwa.episode import _target, advance_subgoal
+    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target
     from ghho_jax.dwa.planner import _dwa_step
     from ghho_jax.dwa.world import sense
 
@@ -151,7 +151,10 @@ def _replay_fn(config: Any, rule: str, every: int, keep: tuple[int, ...], sector
         all_sensed = jnp.concatenate([s_start[None], sensed], axis=0)
         _, ks = lax.scan(advance, jnp.zeros((), jnp.int32), (all_poses, all_sensed))
         k_dec = ks[1:]                     # ks[0]: target of step 0 (from the start pose)
-        tgt = jax.vmap(lambda k: _target(subgoals, n_sub, goal, k))(k_dec)
+        # the point each decision headed for (the episode's aim_target: target k_dec unless an
+        # option aimed elsewhere)
+        tgt = jax.vmap(lambda p, sen, k: aim_target(cfg, world, p, sen, subgoals, n_sub, goal, k))(
+            poses, sensed, k_dec)
 
         _, _, info = jax.vmap(lambda st, g, tt, sen: _dwa_step(cfg, world, st, g, tt, sen))(
             states, tgt, t, sensed)

@@ -595,6 +595,16 @@ def test_detour_target_goes_round_a_sensed_wall_and_is_off_by_default():
     np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
     aim = aim_target(cfg, w, pose, sensed, subs, jnp.asarray(1), goal, jnp.asarray(0))
     np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
+    # the recording's replay decides as the episode did: it heads for the detour waypoint too
+    from ghho_jax import replay
+
+    robot = jnp.array([22.5, CY, 0.0, 0.3, 0.0], jnp.float32)
+    rep = replay.replay_states(det, w, robot, robot[None], np.zeros(1), goal, subs, 1,
+                               sensed0=np.array([True]))
+    v, om, _ = dwa_step(det, w, robot, jnp.asarray(p), jnp.float32(0.0), sensed)
+    v0, om0, _ = dwa_step(det, w, robot, target, jnp.float32(0.0), sensed)
+    assert (float(v0), float(om0)) != pytest.approx((float(v), float(om)))
+    np.testing.assert_allclose([rep.v[0], rep.w[0]], [float(v), float(om)], atol=1e-6)
 
 
 def test_regress_heads_for_the_skipped_subgoal_round_a_box():
@@ -619,3 +629,5 @@ def test_regress_heads_for_the_skipped_subgoal_round_a_box():
     np.testing.assert_allclose(
         np.asarray(aim_target(cfg.replace(subgoal_regress=0), w, pose, jnp.array([True]), subs,
                               jnp.asarray(4), goal, jnp.asarray(3))), [32.0, CY])
+    with pytest.raises(InputError, match="subgoal_detour"):             # one or the other
+        default_config("qbot2e", subgoal_regress=4, subgoal_detour=21)

@@ -134,6 +134,8 @@ of the route; the way round runs through another corridor, out of any local plan
   past a box -- and 14 lost: the robot circles the waypoint in front of a box that closes a
   corridor, where without it the stall rule had let it wander into the way round); with a 2.5 m
   lookahead 172. The episodes run ~25% longer (221 s against 179 s for the 200). Stays off.
+  ``subgoal_regress`` and ``subgoal_detour`` exclude each other (an InputError names both). A
+  recording's replay (:mod:`ghho_jax.replay`) heads for the same point as the episode.
 * ``trap_target_ahead`` (session 5): the dynamic weighting only while the (sub)goal lies within
   90 deg of the heading. The continuity fan's axis is the heading, so with the target behind the
   robot the "continuous obstacle" is a wall in front that is not between robot and target; the
@@ -332,6 +334,9 @@ class DWAConfig:
                       ("trap_rays", 2), ("trap_min_run", 1), ("los_samples", 2),
                       ("subgoal_lookahead", 1), ("subgoal_regress", 0), ("subgoal_detour", 0)):
             check_number(f, getattr(self, f), integer=True, minimum=lo)
+        if self.subgoal_regress and self.subgoal_detour:
+            raise InputError("subgoal_detour", self.subgoal_detour,
+                             f"choose one of subgoal_regress={self.subgoal_regress} and subgoal_detour")
         if self.trap_min_run > self.trap_rays:
             raise InputError("trap_min_run", self.trap_min_run,
                              f"must be <= trap_rays={self.trap_rays}")
