@@ -68,7 +68,8 @@ def main(argv=None) -> int:
 
     from ghho_jax.fusion import (_pad_subgoals, _run_dwa, _start_pose, default_max_steps, dwa_config,
                                  obstacle_slots, plan_scenarios, subgoals_from_path, world_for)
-    from ghho_jax.dwa import stack_worlds
+    from ghho_jax.dwa import stack_obstacles
+    from ghho_jax.dwa.world import world_row
     from ghho_jax.maps import load_map
     from ghho_jax.reference import anyangle
     from ghho_jax.scenarios import random_scenario
@@ -131,16 +132,16 @@ def main(argv=None) -> int:
         print(f"[subgoals] ready ({out.get('subgoals_s', 0.0):.1f} s on the host); max_steps "
               f"{max_steps}", flush=True)
     t0 = time.perf_counter()
-    # the K distinct worlds stacked once; a chunk's worlds are gathered from them by index
+    # the K distinct worlds stacked once (one known map, their obstacles stacked); a chunk's
+    # obstacles are gathered from them by index
     slots = obstacle_slots(distinct)
-    stacked = stack_worlds([world_for(sc, **slots) for sc in distinct])
+    stacked = stack_obstacles([world_for(sc, **slots) for sc in distinct])
     out["worlds_s"] = time.perf_counter() - t0
     if args.verbose:
         print(f"[worlds] {k_distinct} built and stacked in {out['worlds_s']:.1f} s", flush=True)
 
     def worlds_of(a, b):
-        idx = np.arange(a, b) % k_distinct
-        return jax.tree_util.tree_map(lambda x: x[idx], stacked)
+        return world_row(stacked, np.arange(a, b) % k_distinct)
 
     def run_all():
         t_start = time.perf_counter()

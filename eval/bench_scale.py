@@ -140,7 +140,7 @@ def bench_navigate(args, devices: int, batch: int, deadline: float) -> dict:
     idx = np.arange(batch) % len(starts)
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts[idx], np.tile(goal, (batch, 1)),
                                                   subgoals[idx], n_sub[idx], args.max_steps, batch=True)
-    fn = _episode_fn(cfg, ms, True, False)  # shared world, as fusion._run_dwa for a named scenario
+    fn = _episode_fn(cfg, ms, True, "shared")  # shared world, as fusion._run_dwa for a named scenario
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen}
 
     def block(r, w):

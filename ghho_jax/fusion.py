@@ -269,7 +269,7 @@ def _start_pose(scenario: Scenario, toward: np.ndarray | None) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- path followers (hho, ghho)
-def _follow_fn(config, max_steps: int, world_batched: bool):
+def _follow_fn(config, max_steps: int, layout: str):
     """Jitted exact path tracker (see the module docstring), vmapped over episodes."""
     import jax
     import jax.numpy as jnp
@@ -306,16 +306,20 @@ def _follow_fn(config, max_steps: int, world_batched: bool):
                 "reached": (arrive <= first_hit) & (arrive < max_steps),
                 "collision": first_hit < max_steps, "steps": jnp.minimum(end + 1, max_steps)}
 
-    return jax.jit(jax.vmap(one, in_axes=(0 if world_batched else None, 0, 0)))
+    from ghho_jax.dwa.world import world_axes
+
+    return jax.jit(jax.vmap(one, in_axes=(world_axes(layout), 0, 0)))
 
 
 _FOLLOW_CACHE: dict[Any, Any] = {}
 
 
-def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int, world_batched: bool,
+def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int,
                    devices: int | None = None, device_batch: int | None = None):
+    from ghho_jax.dwa.world import join_world, split_world, world_layout
     from ghho_jax.planners.common import sharded_call
 
+    layout = world_layout(world)
     width = SUBGOAL_PAD * math.ceil(max(len(p) for p in paths_m) / SUBGOAL_PAD)
     pts = np.zeros((len(paths_m), width, 2), np.float32)
     n = np.ones(len(paths_m), np.int32)
@@ -323,14 +327,15 @@ def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int, wor
         pts[i, :len(p)] = p
         pts[i, len(p):] = p[-1]
         n[i] = len(p)
-    key = (config, max_steps, world_batched)
+    key = (config, max_steps, layout)
     if key not in _FOLLOW_CACHE:
-        _FOLLOW_CACHE[key] = _follow_fn(config, max_steps, world_batched)
+        _FOLLOW_CACHE[key] = _follow_fn(config, max_steps, layout)
     fn = _FOLLOW_CACHE[key]
-    rows = {"pts": pts, "n": n, **({"world": world} if world_batched else {})}
+    world_rows, world_shared = split_world(world, layout)
     out, _, _ = sharded_call(("follow",) + key,
-                             lambda r, w: fn(r["world"] if world_batched else w, r["pts"], r["n"]),
-                             rows, () if world_batched else world, devices=devices, device_batch=device_batch)
+                             lambda r, w: fn(join_world(r, w, layout), r["pts"], r["n"]),
+                             {"pts": pts, "n": n, **world_rows}, world_shared, devices=devices,
+                             device_batch=device_batch)
     return {k: np.array(v) for k, v in out.items()}
 
 
@@ -339,15 +344,17 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
              device_batch: int | None = None, traces: bool = True):
     """``dwa.run_episodes`` (same checks, same jitted episode function), sharded over devices by
     :func:`ghho_jax.planners.common.sharded_call` (a shared world is replicated, a stacked one
-    sharded with the episodes). ``traces=False``: the per-episode flags and steps only, computed
+    sharded with the episodes; an ``"obstacles"``-layout batch replicates its map and shards its
+    obstacles, :func:`ghho_jax.dwa.world.split_world`). ``traces=False``: the per-episode flags and steps only, computed
     by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace buffers; ended episodes are
     dropped from the batch every 512 steps)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
+    from ghho_jax.dwa.world import join_world, split_world, world_layout
     from ghho_jax.planners.common import sharded_call
 
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts, goals, subgoals, n_sub, max_steps,
                                                   batch=True)
-    wb = wd.field.ndim == 3
+    wb = world_layout(wd)
     if not traces:
         from ghho_jax.dwa.episode import episodes_compacting
 
@@ -359,13 +366,13 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
         return {"reached": np.array(res.reached), "collision": np.array(res.collision),
                 "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
     fn = _episode_fn(cfg, ms, True, wb)
-    rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen,
-            **({"world": wd} if wb else {})}
+    world_rows, world_shared = split_world(wd, wb)
+    rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen, **world_rows}
     (res, tr), _, _ = sharded_call(
         ("dwa", cfg, ms, wb),
-        lambda r, w: fn(r["world"] if wb else w, r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
+        lambda r, w: fn(join_world(r, w, wb), r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
                         r["sensed"]),
-        rows, () if wb else wd, devices=devices, device_batch=device_batch)
+        rows, world_shared, devices=devices, device_batch=device_batch)
     out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
     out.update(reached=np.array(res.reached), collision=np.array(res.collision),
                stuck=np.array(res.stuck), steps=np.array(res.steps))
@@ -489,6 +496,11 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     slots = obstacle_slots(scenarios)
     if shared:
         world = world_for(first, **slots)
+    elif all(sc.grid_map == first.grid_map for sc in scenarios):
+        # one known map: stored once, the scenarios' obstacles stacked (a paper-50 world is ~850 KB)
+        from ghho_jax.dwa import stack_obstacles
+
+        world = stack_obstacles([world_for(sc, **slots) for sc in scenarios])
     else:
         from ghho_jax.dwa import stack_worlds
 
@@ -497,7 +509,7 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
         paths_m = [sc.grid_map.to_world(p.path) if p.success else None for sc, p in zip(scenarios, plans)]
         fallback = [np.stack([sc.grid_map.to_world(np.asarray(sc.start, float) + 0.5)] * 2) for sc in scenarios]
         out = _run_followers(config, world, [p if p is not None else f for p, f in zip(paths_m, fallback)],
-                             max_steps, world_batched=not shared, devices=devices, device_batch=device_batch)
+                             max_steps, devices=devices, device_batch=device_batch)
         out["stuck"] = np.zeros(n, bool)
     else:
         starts = np.stack([_start_pose(sc, s[0] if s is not None and len(s) else None)

@@ -130,7 +130,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
         # straight to the compiled episode: a resumed pose may legitimately touch a moving disc,
         # which run_episodes' start check would reject
         stacked = stack_worlds(worlds)
-        fn = _episode_fn(config, chunk, True, True)
+        fn = _episode_fn(config, chunk, True, "batched")
         rows = {"world": stacked, "start": np.asarray(pose, np.float32),
                 "goal": np.asarray(goals, np.float32), "subgoals": np.asarray(subgoals, np.float32),
                 "n": np.asarray(n_sub, np.int32), "t0": np.zeros(b_n, np.float32),

@@ -372,6 +372,44 @@ def test_batched_episodes_match_single(cfgs):
     assert np.asarray(resw.reached).all()
 
 
+def test_one_map_obstacle_batch_equals_the_fully_stacked_batch():
+    """stack_obstacles (one known map stored once, the obstacles stacked) runs the same episodes
+    as stack_worlds (every leaf stacked), bit for bit, traced and results-only, and the map's
+    arrays are built once per map; worlds of another map are refused."""
+    from ghho_jax.dwa import stack_obstacles
+    from ghho_jax.dwa.world import world_layout, world_row
+    from ghho_jax.fusion import _run_dwa
+
+    occ = empty()
+    occ[CY - 3:CY + 4, 25] = True
+    ws = [world_of(occ, unknown_boxes=[[30.0, CY - 1.0, 31.0, CY + 1.0]],
+                   moving=[[35.0, 10.0, 35.0, 45.0, 0.5, 0.4]]),
+          world_of(occ, unknown_boxes=[[20.0, 10.0, 22.0, 12.0]]),
+          world_of(occ, moving=[[10.0, 30.0, 40.0, 30.0, 0.6, 0.4]])]
+    assert ws[0].field is ws[1].field and ws[0].field_quad is ws[2].field_quad   # built once
+    full, shared_map = stack_worlds(ws), stack_obstacles(ws)
+    assert (world_layout(full), world_layout(shared_map)) == ("batched", "obstacles")
+    assert shared_map.field.ndim == 2 and shared_map.boxes.shape == (3, 1, 4)
+    np.testing.assert_array_equal(world_row(shared_map, 1).boxes, ws[1].boxes)
+    cfg = default_config("qbot2e")
+    starts = np.array([[5.0, CY + 0.5, 0.0], [5.0, CY - 6.0, 0.3], [50.0, 10.0, 3.0]], np.float32)
+    goals = np.array([[45.0, CY + 0.5], [45.0, CY + 6.0], [20.0, 40.0]], np.float32)
+    sub, n = np.zeros((3, 1, 2), np.float32), np.zeros(3, np.int32)
+    for traces in (True, False):
+        a = _run_dwa(cfg, full, starts, goals, sub, n, 900, traces=traces)
+        b = _run_dwa(cfg, shared_map, starts, goals, sub, n, 900, traces=traces)
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert a["reached"].any() and a["steps"].min() > 50
+    other = empty()
+    other[5, 5] = True
+    with pytest.raises(InputError, match="another known map"):
+        stack_obstacles([ws[0], world_of(other)])
+    with pytest.raises(InputError, match="world"):           # 3 worlds for 2 episodes
+        run_episodes(cfg, shared_map, starts[:2], goals[:2], max_steps=10)
+
+
 # --------------------------------------------------------------------------- bad input
 def test_bad_episode_input_raises_before_compiling(cfgs, monkeypatch):
     def no_compile(*a, **k):

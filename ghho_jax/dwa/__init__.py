@@ -11,8 +11,8 @@ from ghho_jax.dwa.config import DWAConfig, default_config
 from ghho_jax.dwa.episode import (EpisodeResult, Traces, episode, episode_metrics, run_episode,
                                   run_episodes, stack_worlds)
 from ghho_jax.dwa.planner import StepInfo, batched_step, dwa_step, jitted_step
-from ghho_jax.dwa.world import World, make_world
+from ghho_jax.dwa.world import World, make_world, stack_obstacles
 
 __all__ = ["DWAConfig", "default_config", "World", "make_world", "StepInfo", "dwa_step",
            "jitted_step", "batched_step", "episode", "run_episode", "run_episodes",
-           "stack_worlds", "episode_metrics", "EpisodeResult", "Traces"]
+           "stack_worlds", "stack_obstacles", "episode_metrics", "EpisodeResult", "Traces"]

@@ -40,7 +40,8 @@ from jax import lax
 from ghho_jax import metrics
 from ghho_jax.dwa.config import DWAConfig
 from ghho_jax.dwa.planner import dwa_step, line_of_sight
-from ghho_jax.dwa.world import World, sense, static_clearance_xy, true_clearance
+from ghho_jax.dwa.world import (World, join_world, sense, split_world, static_clearance_xy,
+                                true_clearance, world_axes, world_layout)
 from ghho_jax.errors import InputError, check_number
 
 
@@ -359,15 +360,16 @@ def _chunk_runner(config: DWAConfig, max_steps: int, chunk: int) -> Any:
     return run_chunk
 
 
-def _batched_initial(config: DWAConfig, world_batched: bool) -> Any:
-    """:func:`initial_state` vmapped over a batch of episodes (and of worlds when ``world_batched``)."""
+def _batched_initial(config: DWAConfig, layout: str) -> Any:
+    """:func:`initial_state` vmapped over a batch of episodes, the world of ``layout``
+    (:data:`ghho_jax.dwa.world.LAYOUTS`)."""
     return jax.vmap(lambda w, s, g, sg, n, t, se: initial_state(config, w, s, g, sg, n, t, se),
-                    in_axes=(0 if world_batched else None, 0, 0, 0, 0, 0, 0))
+                    in_axes=(world_axes(layout), 0, 0, 0, 0, 0, 0))
 
 
 def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
                         n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
-                        world_batched: bool, chunk: int = EXIT_CHUNK) -> tuple[EpisodeResult, Traces]:
+                        layout: str, chunk: int = EXIT_CHUNK) -> tuple[EpisodeResult, Traces]:
     """A batch of B episodes (leading axis) that stops as soon as every episode has ended.
 
     The vmapped :func:`episode` scans all ``max_steps`` steps even when every robot has long
@@ -382,8 +384,8 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
     vmapped chunk differently)."""
     chunk, n_chunks = _chunks(max_steps, chunk)
     length = n_chunks * chunk
-    w_axis = 0 if world_batched else None
-    init = _batched_initial(config, world_batched)(world, start, goal, subgoals, n_subgoals, t0, sensed0)
+    w_axis = world_axes(layout)
+    init = _batched_initial(config, layout)(world, start, goal, subgoals, n_subgoals, t0, sensed0)
     b = start.shape[0]
     f32 = jnp.float32
     buf = Traces(*(jnp.zeros((b, length), dt) for dt in
@@ -423,14 +425,14 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
 
 
 @functools.lru_cache(maxsize=64)
-def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, world_batched: bool) -> Any:
+def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, layout: str) -> Any:
     """jit: advance a batch of :class:`EpisodeState` by at most ``seg_chunks`` chunks of
     :data:`EXIT_CHUNK` steps, starting at chunk ``c0`` (a traced scalar: every episode of the
     batch has run the same steps), stopping early when every episode has ended. No traces.
 
     Signature ``fn(world, state, goal, subgoals, n_subgoals, c0) -> state``."""
     chunk, n_total = _chunks(max_steps)
-    w_axis = 0 if world_batched else None
+    w_axis = world_axes(layout)
     run_chunk = _chunk_runner(config, max_steps, chunk)
 
     def fn(world, state, goal, subgoals, n_subgoals, c0):
@@ -452,13 +454,13 @@ def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, world_batche
 
 
 @functools.lru_cache(maxsize=64)
-def _initial_fn(config: DWAConfig, world_batched: bool) -> Any:
-    return jax.jit(_batched_initial(config, world_batched))
+def _initial_fn(config: DWAConfig, layout: str) -> Any:
+    return jax.jit(_batched_initial(config, layout))
 
 
 def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
                         n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
-                        world_batched: bool, *, seg_chunks: int = 8,
+                        layout: str, *, seg_chunks: int = 8,
                         run: Any = None) -> EpisodeResult:
     """The results of :func:`episodes_early_exit` without traces, computed in segments of
     ``seg_chunks * EXIT_CHUNK`` steps; between segments the episodes that have ended are dropped
@@ -468,29 +470,31 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
     :func:`episodes_early_exit`, so the results are the same.
 
     ``run(fn, rows, shared)`` executes ``fn(rows, shared)`` on a batch of rows (default: on the
-    default device; :func:`ghho_jax.fusion._run_dwa` passes a sharded runner). Host-side NumPy
-    results (an :class:`EpisodeResult` of arrays)."""
+    default device; :func:`ghho_jax.fusion._run_dwa` passes a sharded runner). The world's
+    per-episode part travels with the rows and its shared part once
+    (:func:`ghho_jax.dwa.world.split_world`). Host-side NumPy results (an :class:`EpisodeResult`
+    of arrays)."""
     if run is None:
         def run(fn, rows, shared):
             return jax.tree_util.tree_map(np.asarray, fn(rows, shared))
-    state = jax.tree_util.tree_map(np.array, _initial_fn(config, world_batched)(
+    state = jax.tree_util.tree_map(np.array, _initial_fn(config, layout)(
         world, start, goal, subgoals, n_subgoals, t0, sensed0))
-    seg = _segment_fn(config, max_steps, int(seg_chunks), world_batched)
+    seg = _segment_fn(config, max_steps, int(seg_chunks), layout)
     _, n_total = _chunks(max_steps)
     goal, subgoals, n_subgoals = np.asarray(goal), np.asarray(subgoals), np.asarray(n_subgoals)
-    wnp = jax.tree_util.tree_map(np.asarray, world) if world_batched else world
+    world_rows, world_shared = split_world(world, layout)
+    world_rows = jax.tree_util.tree_map(np.asarray, world_rows)
     active = np.nonzero(~state.done)[0]
     c0 = 0
     while len(active) and c0 < n_total:
         width = 1 << int(math.ceil(math.log2(len(active))))
         idx = np.concatenate([active, np.full(width - len(active), active[-1])])
         rows = {"state": jax.tree_util.tree_map(lambda a: a[idx], state), "goal": goal[idx],
-                "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": np.full(width, c0, np.int32)}
-        if world_batched:
-            rows["world"] = jax.tree_util.tree_map(lambda a: a[idx], wnp)
-        new = run(lambda r, w: seg(r["world"] if world_batched else w, r["state"], r["goal"],
-                                   r["subgoals"], r["n"], r["c0"][0]),
-                  rows, () if world_batched else world)
+                "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": np.full(width, c0, np.int32),
+                **jax.tree_util.tree_map(lambda a: a[idx], world_rows)}
+        new = run(lambda r, w: seg(join_world(r, w, layout), r["state"], r["goal"], r["subgoals"],
+                                   r["n"], r["c0"][0]),
+                  rows, world_shared)
         n_act = len(active)
         state = jax.tree_util.tree_map(
             lambda a, v: _scatter(a, active, np.asarray(v)[:n_act]), state, new)
@@ -506,12 +510,12 @@ def _scatter(a: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, world_batched: bool) -> Any:
+def _episode_fn(config: DWAConfig, max_steps: int, batched: bool, layout: str = "shared") -> Any:
     """jit of one episode, or of a batch (``batched``: :func:`episodes_early_exit`)."""
     if batched:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episodes_early_exit(config, world, start, goal, subgoals, n_subgoals, max_steps,
-                                       t0, sensed0, world_batched)
+                                       t0, sensed0, layout)
     else:
         def fn(world, start, goal, subgoals, n_subgoals, t0, sensed0):
             return episode(config, world, start, goal, subgoals, n_subgoals, max_steps, t0, sensed0)
@@ -545,7 +549,10 @@ def _check_points(field: str, value: Any, batch: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-_clearance_at_times = jax.jit(jax.vmap(true_clearance, in_axes=(None, 0, 0)))
+@functools.lru_cache(maxsize=None)
+def _clearance_at_times(layout: str) -> Any:
+    """jit: true clearance of one point per episode at its time, the world of ``layout``."""
+    return jax.jit(jax.vmap(true_clearance, in_axes=(world_axes(layout), 0, 0)))
 
 
 def _world_clearance_np(world: World, xy: np.ndarray, t: float = 0.0) -> np.ndarray:
@@ -609,13 +616,17 @@ def _prepare(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: A
         except ValueError:
             raise InputError("sensed.shape", sen.shape,
                              f"must be ({n_u},) or {lead + (n_u,)} (one flag per unknown box)") from None
+    layout = world_layout(world)
+    if layout != "shared":
+        n_w = (world.field if layout == "batched" else world.boxes).shape[0]
+        if not batch:
+            raise InputError("world", f"{n_w} stacked worlds", "one episode needs one world")
+        if n_w != st.shape[0]:
+            raise InputError("world", n_w, f"batched worlds must number {st.shape[0]}")
     # the start must not be in contact with an obstacle
-    if batch and world.field.ndim == 3:
-        clear = np.array([_world_clearance_np(jax.tree_util.tree_map(lambda a: a[i], world),
-                                              st[i, :2], t0a[i]) for i in range(st.shape[0])])
-    elif batch:
-        clear = np.asarray(_clearance_at_times(world, jnp.asarray(st[:, :2], jnp.float32),
-                                               jnp.asarray(t0a, jnp.float32)))
+    if batch:
+        clear = np.asarray(_clearance_at_times(layout)(world, jnp.asarray(st[:, :2], jnp.float32),
+                                                       jnp.asarray(t0a, jnp.float32)))
     else:
         clear = _world_clearance_np(world, st[..., :2], float(t0a))
     if np.any(clear < config.radius):
@@ -623,8 +634,6 @@ def _prepare(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: A
         raise InputError("start_pose", st.reshape(-1, 5)[i, :3].tolist(),
                          f"robot (radius {config.radius} m) overlaps an obstacle "
                          f"(clearance {float(np.min(clear)):.3f} m)")
-    if batch and world.field.ndim == 3 and world.field.shape[0] != st.shape[0]:
-        raise InputError("world", world.field.shape[0], f"batched worlds must number {st.shape[0]}")
     return (config, world, jnp.asarray(st, jnp.float32), jnp.asarray(g, jnp.float32),
             jnp.asarray(sg, jnp.float32), jnp.asarray(n, jnp.int32), max_steps,
             jnp.asarray(t0a, jnp.float32), jnp.asarray(sen))
@@ -640,7 +649,7 @@ def run_episode(config: DWAConfig, world: World, start_pose: Any, goal: Any, sub
     cfg, wd, st, g, sg, n, ms, t, sen = _prepare(config, world, start_pose, goal, subgoals,
                                                  n_subgoals, max_steps, batch=False, t0=t0,
                                                  sensed=sensed)
-    return _episode_fn(cfg, ms, False, False)(wd, st, g, sg, n, t, sen)
+    return _episode_fn(cfg, ms, False)(wd, st, g, sg, n, t, sen)
 
 
 def run_episodes(config: DWAConfig, world: World, start_poses: Any, goals: Any,
@@ -649,15 +658,18 @@ def run_episodes(config: DWAConfig, world: World, start_poses: Any, goals: Any,
     """A batch of B episodes in one ``vmap``: ``start_poses`` (B, 3|5), ``goals`` (B, 2),
     ``subgoals`` (B, S, 2), ``n_subgoals`` (B,), ``t0`` () or (B,) start times (s), ``sensed``
     (U,) or (B, U) bool masks of the unknown boxes known at the start. ``world`` is one World
-    (shared) or a stacked batch of B worlds of the same shapes (``stack_worlds``)."""
+    (shared) or a stacked batch of B worlds of the same shapes (``stack_worlds``, or
+    ``stack_obstacles`` for the worlds of one known map)."""
     cfg, wd, st, g, sg, n, ms, t, sen = _prepare(config, world, start_poses, goals, subgoals,
                                                  n_subgoals, max_steps, batch=True, t0=t0,
                                                  sensed=sensed)
-    return _episode_fn(cfg, ms, True, wd.field.ndim == 3)(wd, st, g, sg, n, t, sen)
+    return _episode_fn(cfg, ms, True, world_layout(wd))(wd, st, g, sg, n, t, sen)
 
 
 def stack_worlds(worlds: list[World]) -> World:
-    """Stack worlds of identical shapes into one batched World (leading axis B)."""
+    """Stack worlds of identical shapes into one batched World (leading axis B, every leaf: the
+    ``"batched"`` layout, for worlds whose known maps differ; the worlds of one map batch in
+    far less memory with :func:`ghho_jax.dwa.world.stack_obstacles`)."""
     shapes = {tuple(np.shape(a) for a in jax.tree_util.tree_leaves(w)) for w in worlds}
     if len(shapes) != 1:
         raise InputError("worlds", len(worlds), "all worlds must have the same shapes "

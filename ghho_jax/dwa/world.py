@@ -43,8 +43,10 @@ points are never written out.
 """
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -155,20 +157,115 @@ def make_world(grid_map: GridMap, unknown_boxes: Any = None, moving: Any = None,
     pm = np.zeros((n_m, 9))
     pm[:len(mov)] = mov
     pm[len(mov):, 5] = 1.0     # padded rows: harmless unit discs, masked out
-    field = clearance_field(grid_map.occupancy, s) * res
-    field32 = field.astype(np.float32)
+    known = _map_tables(grid_map, s)
     return World(
-        field=jnp.asarray(field32),
-        spc=jnp.asarray(float(s), jnp.float32),
-        index=GridIndex.build(grid_map.occupancy).to_jax(),
-        origin=jnp.asarray(origin, jnp.float32),
-        resolution=jnp.asarray(res, jnp.float32),
+        **known,
         boxes=jnp.asarray(pb, jnp.float32),
         box_valid=jnp.asarray(np.arange(n_u) < len(boxes)),
         moving=jnp.asarray(pm, jnp.float32),
         moving_valid=jnp.asarray(np.arange(n_m) < len(mov)),
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _map_tables(grid_map: GridMap, samples_per_cell: int) -> dict[str, Any]:
+    """The known-map leaves of a World (field, index, quads, origin, resolution), built once per
+    map: the worlds of one map's scenarios then share these arrays (the same objects), which
+    :func:`stack_obstacles` relies on, and building a scenario's world costs no distance
+    transform (~35 ms on paper-50)."""
+    res = grid_map.resolution
+    field32 = (clearance_field(grid_map.occupancy, samples_per_cell) * res).astype(np.float32)
+    return dict(
+        field=jnp.asarray(field32),
+        spc=jnp.asarray(float(samples_per_cell), jnp.float32),
+        index=GridIndex.build(grid_map.occupancy).to_jax(),
+        origin=jnp.asarray(np.asarray(grid_map.origin, dtype=np.float64), jnp.float32),
+        resolution=jnp.asarray(res, jnp.float32),
         field_quad=jnp.asarray(_corner_quads(np.pad(field32, 1, mode="edge"), np)),
     )
+
+
+# --------------------------------------------------------------------------- batch layouts
+#: The per-scenario leaves of a World; the others describe the known map.
+OBSTACLE_FIELDS = ("boxes", "box_valid", "moving", "moving_valid")
+
+#: How a World holds a batch of B worlds: ``"shared"`` one world for every episode,
+#: ``"batched"`` every leaf stacked (``stack_worlds``: maps may differ), ``"obstacles"`` one known
+#: map and the obstacle leaves stacked (:func:`stack_obstacles`: the scenarios of one map; a
+#: paper-50 world is ~850 KB, its obstacles ~130 bytes).
+LAYOUTS = ("shared", "batched", "obstacles")
+
+
+def world_layout(world: World) -> str:
+    """The :data:`LAYOUTS` entry of ``world``, read from its shapes."""
+    if np.ndim(world.field) == 3:
+        return "batched"
+    return "obstacles" if np.ndim(world.boxes) == 3 else "shared"
+
+
+def world_axes(layout: str) -> Any:
+    """``jax.vmap`` ``in_axes`` of a World of this layout."""
+    if layout == "shared":
+        return None
+    if layout == "batched":
+        return 0
+    if layout != "obstacles":
+        raise InputError("layout", layout, f"must be one of {LAYOUTS}")
+    return World(field=None, spc=None, index=None, origin=None, resolution=None, boxes=0,
+                 box_valid=0, moving=0, moving_valid=0, field_quad=None)
+
+
+def split_world(world: World, layout: str) -> tuple[Any, Any]:
+    """``(per-episode rows, shared part)`` of a World for a sharded batch call
+    (:func:`ghho_jax.planners.common.sharded_call`); :func:`join_world` puts them back."""
+    if layout == "shared":
+        return {}, world
+    if layout == "batched":
+        return {"world": world}, ()
+    return ({"obstacles": {f: getattr(world, f) for f in OBSTACLE_FIELDS}},
+            world._replace(**{f: None for f in OBSTACLE_FIELDS}))
+
+
+def join_world(rows: dict[str, Any], shared: Any, layout: str) -> World:
+    """The World of :func:`split_world`'s two parts (inside the batched call)."""
+    if layout == "shared":
+        return shared
+    if layout == "batched":
+        return rows["world"]
+    return shared._replace(**rows["obstacles"])
+
+
+def stack_obstacles(worlds: list[World]) -> World:
+    """Worlds of ONE known map as an ``"obstacles"``-layout batch: the map's leaves once, the
+    obstacle leaves stacked (leading axis B). Raises InputError when the maps differ (then use
+    ``stack_worlds``) or the obstacle slots differ in shape."""
+    first = worlds[0]
+    for i, w in enumerate(worlds[1:], 1):
+        for name in World._fields:
+            if name in OBSTACLE_FIELDS:
+                continue
+            a, b = getattr(first, name), getattr(w, name)
+            if a is b:
+                continue
+            la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+            if len(la) != len(lb) or not all(np.array_equal(x, y) for x, y in zip(la, lb)):
+                raise InputError("worlds", i, f"world {i} has another known map ({name} differs): "
+                                 "use stack_worlds")
+    shapes = {tuple(np.shape(getattr(w, f)) for f in OBSTACLE_FIELDS) for w in worlds}
+    if len(shapes) != 1:
+        raise InputError("worlds", sorted(shapes), "all worlds need the same obstacle slots "
+                         "(max_unknown, max_moving)")
+    return first._replace(**{f: jnp.stack([getattr(w, f) for w in worlds]) for f in OBSTACLE_FIELDS})
+
+
+def world_row(world: World, i: Any, layout: str | None = None) -> World:
+    """Episode ``i``'s World of a batch of any layout (host or traced index)."""
+    layout = layout or world_layout(world)
+    if layout == "shared":
+        return world
+    if layout == "batched":
+        return jax.tree_util.tree_map(lambda a: a[i], world)
+    return world._replace(**{f: getattr(world, f)[i] for f in OBSTACLE_FIELDS})
 
 
 # --------------------------------------------------------------------------- pure (jit-able) queries
