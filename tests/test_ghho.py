@@ -151,3 +151,25 @@ def test_plan_many_matches_single_problem_runs_and_reports_unreachable():
         if r.success:
             assert r.length == pytest.approx(one.length, rel=1e-5)
             assert tuple(r.path[0]) == (s[0] + 0.5, s[1] + 0.5)
+
+
+def test_a_run_does_not_depend_on_its_batch_on_the_cpu():
+    """Same seed, same result, whatever the batch size or the position in it: on the CPU the
+    planners run at the fixed width ``CPU_DEVICE_BATCH`` by default (at the whole-shard width,
+    ``device_batch=0``, 4 of these 6 runs changed in their last bits in a batch of 9)."""
+    from ghho_jax.maps import builtin_scenario
+    from ghho_jax.planners.common import CPU_DEVICE_BATCH, default_device_batch
+
+    assert jax.default_backend() != "cpu" or default_device_batch() == CPU_DEVICE_BATCH
+    sc = builtin_scenario("paper-20")
+
+    def plan(seeds):
+        rs = planning.get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=seeds,
+                                          config={"population": 8, "iterations": 8})
+        return {s: (r.extra["fitness"], tuple(r.extra["curve"]), r.path.tobytes())
+                for s, r in zip(seeds, rs)}
+
+    base = plan(list(range(6)))
+    for seeds in ([2], [5, 4, 3, 2, 1, 0], list(range(9))):
+        got = plan(seeds)
+        assert all(got[s] == base[s] for s in seeds if s in base), seeds

@@ -54,11 +54,11 @@ def test_ghho_sharded_equals_single_device(tmp_path):
         static = dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in common.HOST_FIELDS})
         plain = jax.jit(lambda s, p: jax.vmap(lambda k: hho.run(static, spec, p, jax.random.key(k)))(s))
         ref = plain(np.arange(6, dtype=np.uint32), prob_j)
-        one, rs = plan(devices=1)
+        one, rs = plan(devices=1, device_batch=0)     # 0: the whole shard at once, as plain
         res = {"plain": bool(np.array_equal(np.asarray(ref.curve), np.array([c for _, c, _ in one]))
                              and np.array_equal(np.asarray(ref.best_fit), np.array([f for _, _, f in one]))),
                "compile_first": rs[0].extra["compile_s"] > 0, "devices": rs[0].extra["devices"]}
-        _, rs = plan(devices=1)
+        _, rs = plan(devices=1, device_batch=0)
         res["compile_cached"] = rs[0].extra["compile_s"] == 0.0
         # fixed vmap width: bit-identical whatever the device count (6 seeds on 4 devices: padded to 8)
         base, _ = plan(devices=1, device_batch=2)
@@ -144,8 +144,9 @@ def test_bad_devices():
             get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"devices": bad})
         with pytest.raises(InputError, match="devices"):
             get_planner("aco")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"devices": bad})
-    with pytest.raises(InputError, match="device_batch"):
-        get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"device_batch": 0})
+    for bad in (-1, 2.5):
+        with pytest.raises(InputError, match="device_batch"):
+            get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"device_batch": bad})
     from ghho_jax.replan import run_replanning
 
     for kw in ({"devices": 0}, {"devices": 10_000}, {"device_batch": 0}):

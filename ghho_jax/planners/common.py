@@ -10,7 +10,10 @@ jitted computation, and turning the result into :class:`~ghho_jax.planning.PlanR
   ``devices`` (default: all devices JAX sees) picks how many. A run depends only on its seed and
   on the vmap width XLA compiled it at (the last float bits can change with the width on CPU);
   config key ``device_batch=W`` fixes that width, and then results are bit-identical whatever
-  the device count or batch size (:func:`sharded_call`).
+  the device count, the batch size or the position in the batch (:func:`sharded_call`). On the
+  CPU the default is :data:`CPU_DEVICE_BATCH` (4), so there results never depend on the batch;
+  ``device_batch=0`` vectorises each device's whole shard at once (the width then follows the
+  batch size; the default on GPUs).
 * The sharded batch function is compiled ahead of time (``lower().compile()``) once per
   (algorithm, static parameters, encoding spec, array shapes, padded batch size, devices) and
   cached; the compile time is reported apart from the run time (``extra["compile_s"]``, 0 when
@@ -39,6 +42,22 @@ from ghho_jax.planning import PlanResult
 
 HOST_FIELDS = ("shortcut", "encoding", "round_rows", "waypoints", "box", "column_relative",
                "refine", "refine_top")
+
+
+#: Default ``device_batch`` on the CPU. Measured (session 8, 96 random paper-50 problems, GHHO
+#: 20 x 40, 2-core CPU, warm): whole shard 23.5-25.7 s, width 1 27.1 s, 4 24.8 s, 8 28.5 s,
+#: 16 33.9 s, 32 41.8 s (wider groups pad each encoding-shape group further). At a fixed width a
+#: run's bits no longer depend on how many problems share its batch (at the whole-shard width 2
+#: of 6 plans of a 6-scenario batch differed from the same scenarios' plans in a 12-batch).
+CPU_DEVICE_BATCH = 4
+
+
+def default_device_batch() -> int | None:
+    """``device_batch`` when none is given: :data:`CPU_DEVICE_BATCH` on the CPU, else None (the
+    whole shard: a GPU needs the width; its results may then depend on the batch size)."""
+    import jax
+
+    return CPU_DEVICE_BATCH if jax.default_backend() == "cpu" else None
 
 
 class RunOutput(NamedTuple):
@@ -76,16 +95,20 @@ def with_devices(params, devices=None, device_batch=None):
 
         devices = len(select_devices(devices))
     if device_batch is not None:
-        device_batch = int(check_number("device_batch", device_batch, integer=True, minimum=1))
+        device_batch = int(check_number("device_batch", device_batch, integer=True, minimum=0))
     object.__setattr__(params, "_devices", devices)
     object.__setattr__(params, "_device_batch", device_batch)
     return params
 
 
 def params_devices(params) -> dict[str, int | None]:
-    """``{"devices": ..., "device_batch": ...}`` of a params instance (None when not set)."""
-    return {"devices": getattr(params, "_devices", None),
-            "device_batch": getattr(params, "_device_batch", None)}
+    """``{"devices": ..., "device_batch": ...}`` of a params instance, as :func:`sharded_call`
+    takes them: devices None = all; device_batch not set = :func:`default_device_batch`, 0 = None
+    (the whole shard)."""
+    db = getattr(params, "_device_batch", None)
+    if db is None:
+        db = default_device_batch()
+    return {"devices": getattr(params, "_devices", None), "device_batch": db or None}
 
 
 def check_bool(field: str, value: Any) -> None:
@@ -298,6 +321,7 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
         "batch_s": time_s * batch_size,
         "batch_size": batch_size,
         "devices": n_devices,
+        "device_batch": params_devices(params)["device_batch"],
         "penalty": float(prob_np.penalty),
         **{k: v for k, v in info.items() if k != "encoding"},
     }
