@@ -345,32 +345,32 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
     """``dwa.run_episodes`` (same checks, same jitted episode function), sharded over devices by
     :func:`ghho_jax.planners.common.sharded_call` (a shared world is replicated, a stacked one
     sharded with the episodes; an ``"obstacles"``-layout batch replicates its map and shards its
-    obstacles, :func:`ghho_jax.dwa.world.split_world`). ``traces=False``: the per-episode flags and steps only, computed
-    by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace buffers; ended episodes are
-    dropped from the batch every 512 steps)."""
+    obstacles, :func:`ghho_jax.dwa.world.split_world`). ``traces=False``: the per-episode flags
+    and steps only, computed by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace
+    buffers; ended episodes are dropped from the batch every 512 steps)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
     from ghho_jax.dwa.world import join_world, split_world, world_layout
     from ghho_jax.planners.common import sharded_call
 
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts, goals, subgoals, n_sub, max_steps,
                                                   batch=True)
-    wb = world_layout(wd)
+    layout = world_layout(wd)
     if not traces:
         from ghho_jax.dwa.episode import episodes_compacting
 
         def run(fn, rows, shared):
-            return sharded_call(("dwa-segment", cfg, ms, wb), fn, rows, shared, devices=devices,
+            return sharded_call(("dwa-segment", cfg, ms, layout), fn, rows, shared, devices=devices,
                                 device_batch=device_batch)[0]
 
-        res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, wb, run=run)
+        res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, layout, run=run)
         return {"reached": np.array(res.reached), "collision": np.array(res.collision),
                 "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
-    fn = _episode_fn(cfg, ms, True, wb)
-    world_rows, world_shared = split_world(wd, wb)
+    fn = _episode_fn(cfg, ms, True, layout)
+    world_rows, world_shared = split_world(wd, layout)
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen, **world_rows}
     (res, tr), _, _ = sharded_call(
-        ("dwa", cfg, ms, wb),
-        lambda r, w: fn(join_world(r, w, wb), r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
+        ("dwa", cfg, ms, layout),
+        lambda r, w: fn(join_world(r, w, layout), r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
                         r["sensed"]),
         rows, world_shared, devices=devices, device_batch=device_batch)
     out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
