@@ -167,7 +167,7 @@ def make_world(grid_map: GridMap, unknown_boxes: Any = None, moving: Any = None,
     )
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=4)      # a 512 x 512 map's tables are ~80 MB
 def _map_tables(grid_map: GridMap, samples_per_cell: int) -> dict[str, Any]:
     """The known-map leaves of a World (field, index, quads, origin, resolution), built once per
     map: the worlds of one map's scenarios then share these arrays (the same objects), which
