@@ -239,6 +239,8 @@ def stack_obstacles(worlds: list[World]) -> World:
     """Worlds of ONE known map as an ``"obstacles"``-layout batch: the map's leaves once, the
     obstacle leaves stacked (leading axis B). Raises InputError when the maps differ (then use
     ``stack_worlds``) or the obstacle slots differ in shape."""
+    if not worlds:
+        raise InputError("worlds", 0, "need at least one world")
     first = worlds[0]
     for i, w in enumerate(worlds[1:], 1):
         for name in World._fields:
