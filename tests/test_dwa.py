@@ -570,7 +570,9 @@ def test_moving_margin_keeps_rollouts_farther_from_a_disc():
     sensed = jnp.zeros((w.max_unknown,), bool)
     gap = {}
     assert default_config("qbot2e").moving_margin == 0.2                # in NAV_FIXES
-    for label, over in (("none", {"moving_margin": 0.0}), ("margin", {"moving_margin": 0.5}),
+    assert default_config("qbot2e").moving_margin_rate == 0.1
+    for label, over in (("none", {"moving_margin": 0.0, "moving_margin_rate": 0.0}),
+                        ("margin", {"moving_margin": 0.5, "moving_margin_rate": 0.0}),
                         ("rate", {"moving_margin": 0.0, "moving_margin_rate": 0.2})):
         _, _, info = jitted_step(default_config("qbot2e", **over))(w, st, goal, 0.0, sensed)
         traj = np.asarray(info.trajectory)[:, :2]

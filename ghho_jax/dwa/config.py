@@ -144,7 +144,7 @@ of the route; the way round runs through another corridor, out of any local plan
   ``ghho-dwa-replan`` failures on 200 static paper-50 scenarios; replanning could not move them).
   200 static paper-50 scenarios, GHHO 20 x 40: ``ghho-dwa`` 137 -> 144 reached (9 gained, 2
   lost), ``ghho-dwa-replan`` 196 -> 200. The paper's figure tests (Figs. 6, 7) pass either way.
-* ``moving_margin`` = 0.2 m (session 6; ``moving_margin_rate``, an option, stays 0):
+* ``moving_margin`` = 0.2 m (session 6) and ``moving_margin_rate`` = 0.1 m/s (session 8):
   in the rollouts a sensed moving obstacle's footprint grows by ``moving_margin + rate * t``
   (m; ``t`` the prediction time). The constant-velocity prediction is wrong where a disc turns
   back at the end of its sweep, and the at-fault collisions of the dynamic suite were discs coming
@@ -154,6 +154,12 @@ of the route; the way round runs through another corridor, out of any local plan
   0.1 m/s: 130 / 7
   (``dwa`` on the same scenarios: 111 / 5). Alone it trades arrivals for collisions; together
   with ``subgoal_skip_stalled`` it costs none: 166 / 9 without the margin, **169 / 4** with it.
+  Session 8, the rate on top (400 dynamic scenarios each, GHHO 20 x 40, QBot 2e, paired):
+  paper-50 seeds 10000-10399 338 / 14 -> **339 / 7** (collisions in 8 episodes only without the
+  rate, in 1 only with it; ``moving_margin`` = 0.35 m instead: 340 / 11), random-32-32-10 seeds
+  20000-20399 324 / 14 -> **329 / 10** (9 / 5); together 17 / 6, sign test p ~ 0.035. On the
+  episodes both reached, +1.3 and +1.5 s and +0.8 and +0.6 m. ``dwa`` on the same scenarios:
+  225 / 8 and 249 / 14.
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -368,7 +374,7 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
                  subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True,
-                 subgoal_skip_stalled=8.0, moving_margin=0.2)
+                 subgoal_skip_stalled=8.0, moving_margin=0.2, moving_margin_rate=0.1)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 
