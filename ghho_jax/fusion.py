@@ -274,7 +274,7 @@ def _follow_fn(config, max_steps: int, layout: str):
     import jax
     import jax.numpy as jnp
 
-    from ghho_jax.dwa.world import true_clearance
+    from ghho_jax.dwa.world import true_clearance, world_axes
 
     dt, vmax, acc, radius = config.dt, config.v_max, config.acc_v, config.radius
 
@@ -305,8 +305,6 @@ def _follow_fn(config, max_steps: int, layout: str):
                 "t": t, "clearance": clear, "valid": valid,
                 "reached": (arrive <= first_hit) & (arrive < max_steps),
                 "collision": first_hit < max_steps, "steps": jnp.minimum(end + 1, max_steps)}
-
-    from ghho_jax.dwa.world import world_axes
 
     return jax.jit(jax.vmap(one, in_axes=(world_axes(layout), 0, 0)))
 
@@ -496,15 +494,13 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     slots = obstacle_slots(scenarios)
     if shared:
         world = world_for(first, **slots)
-    elif all(sc.grid_map == first.grid_map for sc in scenarios):
-        # one known map: stored once, the scenarios' obstacles stacked (a paper-50 world is ~850 KB)
-        from ghho_jax.dwa import stack_obstacles
-
-        world = stack_obstacles([world_for(sc, **slots) for sc in scenarios])
     else:
-        from ghho_jax.dwa import stack_worlds
+        from ghho_jax.dwa import stack_obstacles, stack_worlds
+        from ghho_jax.dwa.world import shares_map
 
-        world = stack_worlds([world_for(sc, **slots) for sc in scenarios])
+        worlds = [world_for(sc, **slots) for sc in scenarios]
+        # one known map: stored once, the scenarios' obstacles stacked (a paper-50 world is ~850 KB)
+        world = stack_obstacles(worlds) if shares_map(worlds) else stack_worlds(worlds)
     if planner in ("hho", "ghho"):
         paths_m = [sc.grid_map.to_world(p.path) if p.success else None for sc, p in zip(scenarios, plans)]
         fallback = [np.stack([sc.grid_map.to_world(np.asarray(sc.start, float) + 0.5)] * 2) for sc in scenarios]

@@ -52,7 +52,8 @@ from jax import lax
 from ghho_jax.dwa import costs
 from ghho_jax.dwa.config import DWAConfig
 from ghho_jax.dwa.world import (World, box_distance_xy, known_clearance_of, moving_distance_xy,
-                                moving_state, static_clearance_xy, to_grid, visible_moving)
+                                moving_state, static_clearance_xy, to_grid, visible_moving,
+                                world_axes)
 from ghho_jax.geometry import segment_free
 
 
@@ -440,4 +441,5 @@ def jitted_step(config: DWAConfig) -> Any:
 def batched_step(config: DWAConfig, world_batched: bool = False) -> Any:
     """``jit(vmap(dwa_step))`` over robots (and worlds when ``world_batched``), cached."""
     fn = functools.partial(_dwa_step, config)
-    return jax.jit(jax.vmap(fn, in_axes=(0 if world_batched else None, 0, 0, 0, 0)))
+    axes = world_axes("batched" if world_batched else "shared")
+    return jax.jit(jax.vmap(fn, in_axes=(axes, 0, 0, 0, 0)))

@@ -243,21 +243,29 @@ def stack_obstacles(worlds: list[World]) -> World:
         raise InputError("worlds", 0, "need at least one world")
     first = worlds[0]
     for i, w in enumerate(worlds[1:], 1):
-        for name in World._fields:
-            if name in OBSTACLE_FIELDS:
-                continue
-            a, b = getattr(first, name), getattr(w, name)
-            if a is b:
-                continue
-            la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
-            if len(la) != len(lb) or not all(np.array_equal(x, y) for x, y in zip(la, lb)):
-                raise InputError("worlds", i, f"world {i} has another known map ({name} differs): "
-                                 "use stack_worlds")
+        if not _same_map(first, w):
+            raise InputError("worlds", i, f"world {i} has another known map: use stack_worlds")
     shapes = {tuple(np.shape(getattr(w, f)) for f in OBSTACLE_FIELDS) for w in worlds}
     if len(shapes) != 1:
         raise InputError("worlds", sorted(shapes), "all worlds need the same obstacle slots "
                          "(max_unknown, max_moving)")
     return first._replace(**{f: jnp.stack([getattr(w, f) for w in worlds]) for f in OBSTACLE_FIELDS})
+
+
+def shares_map(worlds: list[World]) -> bool:
+    """Whether all ``worlds`` have the same known map (so :func:`stack_obstacles` takes them).
+    Worlds that ``make_world`` built from one map share its arrays, which is checked first."""
+    return all(_same_map(worlds[0], w) for w in worlds[1:])
+
+
+def _same_map(a: World, b: World) -> bool:
+    for name in World._fields:
+        if name in OBSTACLE_FIELDS or getattr(a, name) is getattr(b, name):
+            continue
+        la, lb = jax.tree_util.tree_leaves(getattr(a, name)), jax.tree_util.tree_leaves(getattr(b, name))
+        if len(la) != len(lb) or not all(np.array_equal(x, y) for x, y in zip(la, lb)):
+            return False
+    return True
 
 
 def world_row(world: World, i: Any, layout: str | None = None) -> World:
