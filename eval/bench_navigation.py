@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     import jax
 
     from ghho_jax.fusion import (_pad_subgoals, _run_dwa, _start_pose, default_max_steps, dwa_config,
-                                 obstacle_slots, plan_scenarios, subgoals_from_path, world_for)
+                                 obstacle_slots, plan_scenarios, subgoals_from_paths, world_for)
     from ghho_jax.dwa import stack_obstacles
     from ghho_jax.dwa.world import world_row
     from ghho_jax.maps import load_map
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
         print(f"[global ghho] first call {first_s:.1f} s (compile {compile_s:.1f} s), {how} {warm_s:.2f} s "
               f"= {args.n / warm_s:,.0f} runs/s; {ok}/{args.n} feasible", flush=True)
         t0 = time.perf_counter()
-        subgoal_list = [subgoals_from_path(gm, p.path, config) if p.success else None for p in plans]
+        subgoal_list = subgoals_from_paths(gm, [p.path if p.success else None for p in plans], config)
         out["subgoals_s"] = time.perf_counter() - t0
     starts = np.stack([_start_pose(sc, s[0] if s is not None and len(s) else None)
                        for sc, s in zip(scenarios, subgoal_list)])

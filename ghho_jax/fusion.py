@@ -179,31 +179,68 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
     closer than ``f * config.subgoal_radius`` to the previous kept one (the start for the first)
     is dropped; the goal is always kept. A jagged waypoint path on a fine grid (``lab``: 0.05 m
     cells) has key points ~0.2 m apart, inside the switching radius, and the robot looped
-    around them (lab: 14.5-17.8 m driven for a 6.4 m global path; 8.6-9.3 m with the merge)."""
+    around them (lab: 14.5-17.8 m driven for a 6.4 m global path; 8.6-9.3 m with the merge).
+    Many paths at once: :func:`subgoals_from_paths` (the same result, one offset search)."""
+    return subgoals_from_paths([grid_map], [path_grid], config)[0]
+
+
+def subgoals_from_paths(grid_maps, paths: list[Any], config: Any = None) -> list[Any]:
+    """:func:`subgoals_from_path` of every path (``None`` stays ``None``); ``grid_maps`` is one
+    map for all or one per path. The ``subgoal_clearance`` offsets of all paths on one map are a
+    single :func:`offset_points` call, so 100,000 plans cost ~0.1 ms each on the host, not ~1.2."""
     from ghho_jax.metrics import key_points
 
-    kp = key_points(np.asarray(path_grid, float))
-    pts = grid_map.to_world(kp)
+    maps = list(grid_maps) if isinstance(grid_maps, (list, tuple)) else [grid_maps] * len(paths)
+    if len(maps) == 1 and len(paths) != 1:
+        maps = maps * len(paths)
+    if len(maps) != len(paths):
+        raise InputError("grid_maps", len(maps), f"one map, or one per path ({len(paths)})")
     spacing = float(getattr(config, "subgoal_spacing", 0.0) or 0.0)
-    if spacing > 0 and len(pts) > 1:
-        dense = [pts[:1]]
-        for a, b in zip(pts[:-1], pts[1:]):
-            n = max(int(math.ceil(np.hypot(*(b - a)) / spacing)), 1)
-            dense.append(a[None, :] + (b - a)[None, :] * (np.arange(1, n + 1) / n)[:, None])
-        pts = np.concatenate(dense)
     want = float(getattr(config, "subgoal_clearance", 0.0) or 0.0)
-    if want > 0 and len(pts) > 2:
-        pts = np.concatenate([pts[:1], offset_points(grid_map, pts[1:-1], want), pts[-1:]])
     gap = float(getattr(config, "subgoal_merge", 0.0) or 0.0) * float(getattr(config, "subgoal_radius", 0.0) or 0.0)
+    routes: list[Any] = [None] * len(paths)
+    for i, (gm, path) in enumerate(zip(maps, paths)):
+        if path is None:
+            continue
+        pts = gm.to_world(key_points(np.asarray(path, float)))
+        if spacing > 0 and len(pts) > 1:
+            pts = _densify(pts, spacing)
+        routes[i] = pts
+    if want > 0:
+        by_map: dict[int, list[int]] = {}
+        for i, pts in enumerate(routes):
+            if pts is not None and len(pts) > 2:
+                by_map.setdefault(id(maps[i]), []).append(i)
+        for idx in by_map.values():
+            inner = np.concatenate([routes[i][1:-1] for i in idx])
+            moved = offset_points(maps[idx[0]], inner, want)
+            bounds = np.cumsum([0] + [len(routes[i]) - 2 for i in idx])
+            for i, a, b in zip(idx, bounds[:-1], bounds[1:]):
+                routes[i] = np.concatenate([routes[i][:1], moved[a:b], routes[i][-1:]])
+    return [None if pts is None else _merge_close(pts, gap) for pts in routes]
+
+
+def _densify(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every <= ``spacing`` m along the polyline (its vertices kept)."""
+    seg = pts[1:] - pts[:-1]
+    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing).astype(int), 1)
+    which = np.repeat(np.arange(len(seg)), n)
+    k = np.arange(len(which)) - np.repeat(np.cumsum(n) - n, n) + 1
+    return np.concatenate([pts[:1], pts[which] + seg[which] * (k / n[which])[:, None]])
+
+
+def _merge_close(pts: np.ndarray, gap: float) -> np.ndarray:
+    """Drop the key points within ``gap`` of the previous kept one (the goal stays); no start."""
     if gap <= 0 or len(pts) < 3:
         return pts[1:]
-    kept, last = [], pts[0]
-    for p in pts[1:-1]:
-        if np.hypot(*(p - last)) >= gap:
-            kept.append(p)
-            last = p
-    kept.append(pts[-1])
-    return np.asarray(kept)
+    far = (np.hypot(pts[None, :, 0] - pts[:, None, 0], pts[None, :, 1] - pts[:, None, 1]) >= gap).tolist()
+    kept, last = [], 0
+    for j in range(1, len(pts) - 1):
+        if far[last][j]:
+            kept.append(j)
+            last = j
+    kept.append(len(pts) - 1)
+    return pts[kept]
 
 
 #: the clearance field of the last map offset_points saw: (occupancy array, resolution, field in m)
@@ -237,13 +274,18 @@ def offset_points(grid_map, pts_m: np.ndarray, clearance: float, *, search: floa
     ring = np.concatenate([[[0.0, 0.0]], (radii[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
                                            [None]).reshape(-1, 2)])
     dist = np.hypot(ring[:, 0], ring[:, 1])
-    cand = pts_m[:, None, :] + ring[None, :, :]                          # (P, R, 2)
+    out = pts_m.copy()
+    # ring[0] is the point itself: a point that clears is kept, and only the others are searched
+    low = np.flatnonzero(sample_field(field, 4, grid_map.to_grid(pts_m)) < clearance)
+    if len(low) == 0:
+        return out
+    cand = pts_m[low, None, :] + ring[None, :, :]                        # (P, R, 2)
     c = sample_field(field, 4, grid_map.to_grid(cand))                    # (P, R)
     ok = c >= clearance
     best = np.where(ok.any(axis=1), np.argmin(np.where(ok, dist[None], np.inf), axis=1),
                     np.argmax(c, axis=1))
-    moved = cand[np.arange(len(pts_m)), best]
-    return np.where(ok[:, :1], pts_m, moved)        # ring[0] is the point itself: kept if it clears
+    out[low] = cand[np.arange(len(low)), best]
+    return out
 
 
 def _pad_subgoals(subgoal_list: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
