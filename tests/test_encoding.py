@@ -121,6 +121,30 @@ def test_repair_fixes_a_blocked_dimension():
     np.testing.assert_array_equal(np.asarray(same), fixed)
 
 
+@pytest.mark.parametrize("encoding, round_rows", [("waypoints", True), ("column", False)])
+def test_repair_many_equals_repair_of_every_row(encoding, round_rows):
+    """The compacted population repair is the per-hawk rule, bit for bit, whatever the round
+    width (1: one unit per round, many rounds; 8: a few units per round)."""
+    from ghho_jax.maps import load_map
+
+    gm = load_map("paper-20")
+    free = np.argwhere(~gm.occupancy)
+    start, goal = tuple(free[0][::-1]), tuple(free[-1][::-1])
+    if encoding == "column":
+        start, goal = (0, int(np.flatnonzero(~gm.occupancy[:, 0])[0])), (
+            gm.width - 1, int(np.flatnonzero(~gm.occupancy[:, -1])[-1]))
+    spec, prob, _ = enc.build(gm, start, goal, encoding=encoding, round_rows=round_rows)
+    assert not spec.chain
+    pj = enc.to_jax(prob)
+    x = pj.lb + jax.random.uniform(jax.random.key(3), (24, spec.dim)) * (pj.ub - pj.lb)
+    keys = jax.random.split(jax.random.key(4), 24)
+    want = jax.jit(jax.vmap(lambda xx, k: enc.repair(spec, pj, xx, k, 8)))(x, keys)
+    assert int((np.asarray(want) != np.asarray(x)).any(axis=1).sum()) >= 12   # repair did work
+    for slots in (1, 8):
+        got = jax.jit(lambda xx, k: enc.repair_many(spec, pj, xx, k, 8, slots))(x, keys)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=f"slots={slots}")
+
+
 def test_waypoints_encoding_and_shortcut():
     rows = ["........",
             ".######.",

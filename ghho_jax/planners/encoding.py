@@ -325,16 +325,18 @@ def to_jax(prob: Problem) -> Problem:
 
 
 # --------------------------------------------------------------------------- decoding + fitness
-def _unit_points(spec: Spec, prob: Problem, genes: Any, xp: Any) -> Any:
-    """genes (..., U, G) -> vertices (..., U, 2)."""
+def _unit_points(spec: Spec, prob: Problem, genes: Any, xp: Any, units: Any = None) -> Any:
+    """genes (..., U, G) -> vertices (..., U, 2); with ``units`` (K,) unit indices, genes
+    (..., K, G) of those units."""
+    base = prob.base if units is None else prob.base[units]
     if spec.kind == "column":
         rows = genes[..., 0]
         if spec.relative:
-            rows = xp.clip(rows + prob.base[:, 1], 0.0, prob.size[1] - 1.0)
+            rows = xp.clip(rows + base[:, 1], 0.0, prob.size[1] - 1.0)
         rows = xp.round(rows) if spec.round_rows else xp.round(rows * LATTICE) / LATTICE
-        x = xp.broadcast_to(prob.base[:, 0], rows.shape)
+        x = xp.broadcast_to(base[:, 0], rows.shape)
         return xp.stack([x, rows + 0.5], -1)
-    pts = xp.round((prob.base + genes) * LATTICE) / LATTICE
+    pts = xp.round((base + genes) * LATTICE) / LATTICE
     return xp.clip(pts, 0.0, prob.size)
 
 
@@ -427,6 +429,66 @@ def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
         change = bad & found & select
         genes = jnp.where(change[:, None], pick, genes)
     return genes.reshape(-1)
+
+
+def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots: int = 0) -> Any:
+    """:func:`repair` of every row of ``x`` (M, D) with ``keys[i]`` (M,): the same rule and the
+    same random draws, but the ``tries`` re-draws are built and tested only for the units that
+    need one (vertex on a blocked cell, or a colliding segment at their red-black stage).
+
+    Those are 3-9 % of the units of a GHHO population on paper-50 (20 hawks, 16 units), and
+    the re-draw tests were ~94 % of a GHHO iteration. Per stage, the indices of the units that
+    need a re-draw are gathered (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U
+    in one round); a ``fori_loop`` runs as many rounds as the stage needs, so no unit is ever
+    skipped. Each round reads the stage's starting genes, as :func:`repair` does."""
+    import jax
+    import jax.numpy as jnp
+
+    m = x.shape[0]
+    u, g = spec.units, spec.genes_per_unit
+    total = m * u
+    width = total if slots <= 0 else min(int(slots), total)
+    lb = prob.lb.reshape(u, g)
+    ub = prob.ub.reshape(u, g)
+    cols = jnp.arange(u)
+    genes = x.reshape(m, u, g)
+    stage_keys = jax.vmap(lambda k: jax.random.split(k, 3))(keys)              # (M, 3)
+    radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
+    padded = width * ((total + width - 1) // width)
+    for s, stage in enumerate(("vertex", 0, 1)):
+        pts = decode(spec, prob, genes.reshape(m, -1), jnp)                   # (M, U + 2, 2)
+        if stage == "vertex":
+            mid = pts[:, 1:-1]
+            need = ~segment_free(prob.index, mid, mid, xp=jnp, max_columns=1)
+        else:
+            ok = segments_ok(spec, prob, pts, jnp)
+            need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols % 2) == stage)[None]
+        draws = jax.vmap(lambda k: jax.random.uniform(k, (tries, u, g), minval=-1.0, maxval=1.0))(
+            stage_keys[:, s])                                                 # (M, tries, U, G)
+        flat = need.reshape(-1)
+        order = jnp.nonzero(flat, size=padded, fill_value=total)[0]
+        start = genes
+
+        def one_round(r, out, start=start, pts=pts, draws=draws, order=order):
+            f = jax.lax.dynamic_slice(order, (r * width,), (width,))
+            valid = f < total
+            fc = jnp.minimum(f, total - 1)
+            hawk, unit = fc // u, fc % u
+            off = jnp.moveaxis(draws[hawk, :, unit], 0, 1) * radius[:, unit]   # (tries, K, G)
+            cand = jnp.clip(start[hawk, unit][None] + off, lb[unit], ub[unit])
+            cpts = _unit_points(spec, prob, cand, jnp, units=unit)             # (tries, K, 2)
+            left = jnp.broadcast_to(pts[hawk, unit], cpts.shape)
+            right = jnp.broadcast_to(pts[hawk, unit + 2], cpts.shape)
+            cok = (_seg_free(spec, prob, left, cpts, unit, jnp)
+                   & _seg_free(spec, prob, cpts, right, unit + 1, jnp))        # (tries, K)
+            first = jnp.argmax(cok, axis=0)
+            pick = jnp.take_along_axis(cand, first[None, :, None], axis=0)[0]
+            row = jnp.where(valid & cok.any(axis=0), hawk, m)                  # m: dropped
+            return out.at[row, unit].set(pick, mode="drop")
+
+        rounds = (flat.sum() + width - 1) // width
+        genes = jax.lax.fori_loop(0, rounds, one_round, start)
+    return genes.reshape(m, -1)
 
 
 REPAIR_PICKS = ("nearest", "random")
