@@ -123,7 +123,8 @@ def test_repair_fixes_a_blocked_dimension():
 
 @pytest.mark.parametrize("encoding, round_rows", [("waypoints", True), ("column", False)])
 def test_repair_many_equals_repair_of_every_row(encoding, round_rows):
-    """The compacted population repair is the per-hawk rule, bit for bit, whatever the round
+    """The compacted population repair is the per-hawk rule, bit for bit, and its segment
+    flags are those of its result, whatever the round
     width (1: one unit per round, many rounds; 8: a few units per round)."""
     from ghho_jax.maps import load_map
 
@@ -140,9 +141,11 @@ def test_repair_many_equals_repair_of_every_row(encoding, round_rows):
     keys = jax.random.split(jax.random.key(4), 24)
     want = jax.jit(jax.vmap(lambda xx, k: enc.repair(spec, pj, xx, k, 8)))(x, keys)
     assert int((np.asarray(want) != np.asarray(x)).any(axis=1).sum()) >= 12   # repair did work
+    flags = jax.jit(lambda xx: enc.segments_ok(spec, pj, enc.decode(spec, pj, xx)))(want)
     for slots in (1, 8):
-        got = jax.jit(lambda xx, k: enc.repair_many(spec, pj, xx, k, 8, slots))(x, keys)
+        got, ok = jax.jit(lambda xx, k: enc.repair_many(spec, pj, xx, k, 8, slots))(x, keys)
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=f"slots={slots}")
+        np.testing.assert_array_equal(np.asarray(ok), np.asarray(flags), err_msg=f"slots={slots}")
 
 
 def test_waypoints_encoding_and_shortcut():

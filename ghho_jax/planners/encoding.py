@@ -62,6 +62,9 @@ avoid obstacles").
   all tested at once: draw ``k`` (k = 1..tries) is uniform within ``k / tries`` of the box width
   around the current value (clipped to the box); the first draw whose two segments are free
   replaces the unit; if none is free the unit keeps its value (the fitness penalty ranks it).
+  A unit's draws come from its own key (``fold_in(stage key, unit)``), so :func:`repair_many`
+  builds and tests them only for the units that need one (3-9 % of them) and gets the same
+  genes as :func:`repair`, the all-units reference form.
 
 Host-side post-passes (options beyond the paper): :func:`shortcut` (greedy line of sight,
 reported apart) and :func:`refine` (any-angle refinement of the vertices to convex obstacle
@@ -385,16 +388,38 @@ def fitness(spec: Spec, prob: Problem, x: Any, xp: Any = None) -> tuple[Any, Any
     return length + prob.penalty * nbad, nbad
 
 
+def fitness_with_flags(spec: Spec, prob: Problem, x: Any, ok: Any) -> Any:
+    """:func:`fitness`'s F of genes (..., D) whose segment-free flags ``ok`` (..., U + 1) are known
+    (from :func:`repair_many`)."""
+    import jax.numpy as jnp
+
+    pts = decode(spec, prob, x, jnp)
+    d = pts[..., 1:, :] - pts[..., :-1, :]
+    length = jnp.sqrt((d ** 2).sum(-1)).sum(-1)
+    return length + prob.penalty * (~ok).sum(-1)
+
+
 def clip(prob: Problem, x: Any) -> Any:
     import jax.numpy as jnp
 
     return jnp.clip(x, prob.lb, prob.ub)
 
 
+def _unit_draws(key: Any, unit: Any, tries: int, genes_per_unit: int) -> Any:
+    """The ``(tries, G)`` uniform draws in [-1, 1) of one unit at one stage: their own key,
+    ``fold_in(stage key, unit)``, so a unit's draws do not depend on which units are drawn."""
+    import jax
+
+    return jax.random.uniform(jax.random.fold_in(key, unit), (tries, genes_per_unit),
+                              minval=-1.0, maxval=1.0)
+
+
 def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
     """Hard-constraint mutation (Sec. 2.2.3): re-draw colliding units (module docstring).
 
-    ``x``: (D,) genes of one individual (vmap for a population). Returns repaired genes."""
+    ``x``: (D,) genes of one individual. The reference form of the rule: every unit's re-draws
+    are built and tested, and the bad ones are kept. Planners call :func:`repair_many`, which
+    gives the same genes (a test pins it) and costs a fraction."""
     import jax
     import jax.numpy as jnp
 
@@ -416,7 +441,7 @@ def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
         # draw i = 1..tries is uniform within i / tries of the box width around the current
         # value: the first feasible one is the smallest change found
         radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
-        off = jax.random.uniform(k, (tries, u, g), minval=-1.0, maxval=1.0) * radius
+        off = jax.vmap(lambda c: _unit_draws(k, c, tries, g), out_axes=1)(cols) * radius
         cand = jnp.clip(genes + off, lb, ub)
         cpts = _unit_points(spec, prob, cand, jnp)                # (tries, U, 2)
         left = jnp.broadcast_to(pts[:-2], cpts.shape)
@@ -431,16 +456,19 @@ def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
     return genes.reshape(-1)
 
 
-def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots: int = 0) -> Any:
-    """:func:`repair` of every row of ``x`` (M, D) with ``keys[i]`` (M,): the same rule and the
-    same random draws, but the ``tries`` re-draws are built and tested only for the units that
-    need one (vertex on a blocked cell, or a colliding segment at their red-black stage).
+def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots: int = 0) -> tuple[Any, Any]:
+    """:func:`repair` of every row of ``x`` (M, D) with ``keys[i]`` (M,), and the segment-free
+    flags (M, U + 1) of the result: the same rule and the same random draws, but the ``tries``
+    re-draws are built and tested only for the units that need one (vertex on a blocked cell,
+    or a colliding segment at their red-black stage).
 
     Those are 3-9 % of the units of a GHHO population on paper-50 (20 hawks, 16 units), and
-    the re-draw tests were ~94 % of a GHHO iteration. Per stage, the indices of the units that
-    need a re-draw are gathered (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U
-    in one round); a ``fori_loop`` runs as many rounds as the stage needs, so no unit is ever
-    skipped. Each round reads the stage's starting genes, as :func:`repair` does."""
+    the re-draws were ~94 % of a GHHO iteration. Per stage, the indices of the units that need
+    one are gathered (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U in one
+    round); a ``fori_loop`` runs as many rounds as the stage needs, so no unit is skipped. Each
+    round reads the stage's starting genes, as :func:`repair` does. The segment flags are
+    computed once, after the vertex stage: a red-black stage changes only units whose two
+    neighbours stay, and a changed unit's two segments were just tested free."""
     import jax
     import jax.numpy as jnp
 
@@ -455,27 +483,28 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
     stage_keys = jax.vmap(lambda k: jax.random.split(k, 3))(keys)              # (M, 3)
     radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
     padded = width * ((total + width - 1) // width)
+    ok = None
     for s, stage in enumerate(("vertex", 0, 1)):
         pts = decode(spec, prob, genes.reshape(m, -1), jnp)                   # (M, U + 2, 2)
         if stage == "vertex":
             mid = pts[:, 1:-1]
             need = ~segment_free(prob.index, mid, mid, xp=jnp, max_columns=1)
         else:
-            ok = segments_ok(spec, prob, pts, jnp)
+            if ok is None:
+                ok = segments_ok(spec, prob, pts, jnp)                        # (M, U + 1)
             need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols % 2) == stage)[None]
-        draws = jax.vmap(lambda k: jax.random.uniform(k, (tries, u, g), minval=-1.0, maxval=1.0))(
-            stage_keys[:, s])                                                 # (M, tries, U, G)
         flat = need.reshape(-1)
         order = jnp.nonzero(flat, size=padded, fill_value=total)[0]
         start = genes
 
-        def one_round(r, out, start=start, pts=pts, draws=draws, order=order):
+        def one_round(r, out, start=start, pts=pts, order=order, s=s):
             f = jax.lax.dynamic_slice(order, (r * width,), (width,))
             valid = f < total
             fc = jnp.minimum(f, total - 1)
             hawk, unit = fc // u, fc % u
-            off = jnp.moveaxis(draws[hawk, :, unit], 0, 1) * radius[:, unit]   # (tries, K, G)
-            cand = jnp.clip(start[hawk, unit][None] + off, lb[unit], ub[unit])
+            draws = jax.vmap(lambda k, c: _unit_draws(k, c, tries, g), out_axes=1)(
+                stage_keys[hawk, s], unit)                                     # (tries, K, G)
+            cand = jnp.clip(start[hawk, unit][None] + draws * radius[:, unit], lb[unit], ub[unit])
             cpts = _unit_points(spec, prob, cand, jnp, units=unit)             # (tries, K, 2)
             left = jnp.broadcast_to(pts[hawk, unit], cpts.shape)
             right = jnp.broadcast_to(pts[hawk, unit + 2], cpts.shape)
@@ -484,11 +513,15 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
             first = jnp.argmax(cok, axis=0)
             pick = jnp.take_along_axis(cand, first[None, :, None], axis=0)[0]
             row = jnp.where(valid & cok.any(axis=0), hawk, m)                  # m: dropped
-            return out.at[row, unit].set(pick, mode="drop")
+            genes_out, changed = out
+            return genes_out.at[row, unit].set(pick, mode="drop"), changed.at[row, unit].set(True, mode="drop")
 
         rounds = (flat.sum() + width - 1) // width
-        genes = jax.lax.fori_loop(0, rounds, one_round, start)
-    return genes.reshape(m, -1)
+        genes, changed = jax.lax.fori_loop(0, rounds, one_round, (start, jnp.zeros((m, u), bool)))
+        if ok is not None:     # the two segments of a changed unit are free now
+            pad = jnp.zeros((m, 1), bool)
+            ok = ok | jnp.concatenate([changed, pad], 1) | jnp.concatenate([pad, changed], 1)
+    return genes.reshape(m, -1), ok
 
 
 REPAIR_PICKS = ("nearest", "random")

@@ -27,7 +27,8 @@ is :mod:`ghho_jax.planners.hho`; this module holds the improvement-specific piec
    (``mutation_pick="nearest"``; ``"random"``: a uniformly random valid row). O(U) table lookups
    per hawk, and every mutated hawk is collision-free whenever a column path exists. Other
    encodings: :func:`ghho_jax.planners.encoding.repair` re-draws colliding units with
-   ``mutation_tries`` (8) vectorised attempts each and keeps the first feasible one.
+   ``mutation_tries`` (8) vectorised attempts each and keeps the first feasible one (computed
+   for the units that need it only, by :func:`ghho_jax.planners.encoding.repair_many`).
 
 Planners registered here
 ------------------------

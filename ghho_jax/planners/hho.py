@@ -134,24 +134,27 @@ def _evaluate(spec, prob, x):
 
 
 def mutate(params: HHOParams, spec, prob, x, key):
-    """Hard-constraint mutation (Sec. 2.2.3) of positions ``x`` (..., D): the chain repair
-    (:func:`ghho_jax.planners.encoding.chain_repair`) where the encoding has its tables, else
-    the random re-draws of :func:`ghho_jax.planners.encoding.repair` for every hawk, computed
-    by :func:`ghho_jax.planners.encoding.repair_many` (the same values, bit for bit: re-draws
-    only for the units that need one; 12.2 s -> 2.6 s for 48 paper-50 problems at 20 x 40).
+    """Hard-constraint mutation (Sec. 2.2.3) of positions ``x`` (..., D), and their fitness:
+    the chain repair (:func:`ghho_jax.planners.encoding.chain_repair`) where the encoding has
+    its tables, else the random re-draws of :func:`ghho_jax.planners.encoding.repair` for every
+    hawk, computed by :func:`ghho_jax.planners.encoding.repair_many` (the same genes: re-draws
+    only for the units that need one, and the segment tests of the result reused for the
+    fitness; 48 paper-50 problems at 20 x 40: 12.2 s -> ~2 s on a 2-core CPU).
     ``mutation_slots`` (None: ``8 * ceil(M U / 160)``, ~5 % of the M hawks' U units) sets how
     many units one round handles; it changes the speed, never the result."""
     import jax
 
     if spec.chain:
-        return enc.chain_repair(spec, prob, x, key, params.mutation_pick)
+        out = enc.chain_repair(spec, prob, x, key, params.mutation_pick)
+        return out, _evaluate(spec, prob, out)
     flat = x.reshape(-1, x.shape[-1])
     keys = jax.random.split(key, flat.shape[0])
     slots = params.mutation_slots
     if slots is None:
         slots = 8 * math.ceil(flat.shape[0] * spec.units / 160)
-    out = enc.repair_many(spec, prob, flat, keys, params.mutation_tries, slots)
-    return out.reshape(x.shape)
+    out, ok = enc.repair_many(spec, prob, flat, keys, params.mutation_tries, slots)
+    fit = enc.fitness_with_flags(spec, prob, out, ok)
+    return out.reshape(x.shape), fit.reshape(x.shape[:-1])
 
 
 def init(params: HHOParams, spec, prob, key) -> State:
@@ -167,8 +170,9 @@ def init(params: HHOParams, spec, prob, key) -> State:
         u = jax.random.uniform(k_init, (n, d))
     x = prob.lb + u * (prob.ub - prob.lb)
     if params.mutation:        # "each generated position avoids obstacles", the initial ones too
-        x = mutate(params, spec, prob, x, k_mut)
-    fit = _evaluate(spec, prob, x)
+        x, fit = mutate(params, spec, prob, x, k_mut)
+    else:
+        fit = _evaluate(spec, prob, x)
     b = jnp.argmin(fit)
     return State(x, fit, x[b], fit[b], jnp.zeros((), jnp.int32))
 
@@ -212,8 +216,9 @@ def step(params: HHOParams, spec, prob, state: State, key) -> State:
     a = jnp.where(explore_mode[:, None], explore, jnp.where(dive[:, None], y, besiege))
     cand = enc.clip(prob, jnp.stack([a, z]))                      # (2, N, D)
     if params.mutation:
-        cand = mutate(params, spec, prob, cand, ks[5])
-    fa, fz = _evaluate(spec, prob, cand)
+        cand, (fa, fz) = mutate(params, spec, prob, cand, ks[5])
+    else:
+        fa, fz = _evaluate(spec, prob, cand)
     a, z = cand
     take_a = ~dive | (fa < state.fit)
     take_z = dive & ~(fa < state.fit) & (fz < state.fit)          # Eqs. (7)-(8)
