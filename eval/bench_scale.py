@@ -120,7 +120,7 @@ def _nav_inputs(args):
     config = fusion.dwa_config(sc, "ghho-dwa")
     plans = fusion.global_plans(sc, "ghho", list(range(args.plans)),
                                 {"population": args.population, "iterations": args.iterations})
-    subgoal_list = [fusion.subgoals_from_path(sc.grid_map, p.path) if p.success else None for p in plans]
+    subgoal_list = fusion.subgoals_from_paths(sc.grid_map, [p.path if p.success else None for p in plans])
     if not any(s is not None for s in subgoal_list):
         raise RuntimeError("no global plan succeeded; raise --population/--iterations")
     subgoal_list = [s for s in subgoal_list if s is not None]

@@ -526,12 +526,10 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     subgoal_list: list[np.ndarray | None] = [None] * n
     if planner != "dwa":
         algo = global_algo or ("hho" if planner == "hho" else "ghho")
-        for i, p in enumerate(plan_scenarios(scenarios, algo, seeds, global_config)):
-            plans[i] = p
-            if p.success:
-                subgoal_list[i] = subgoals_from_path(scenarios[i].grid_map, p.path, config)
-            else:
-                reasons[i] = f"global planner failed: {p.reason}"
+        plans = plan_scenarios(scenarios, algo, seeds, global_config)
+        subgoal_list = subgoals_from_paths([sc.grid_map for sc in scenarios],
+                                           [p.path if p.success else None for p in plans], config)
+        reasons = [None if p.success else f"global planner failed: {p.reason}" for p in plans]
     shared = all(sc is first for sc in scenarios)
     slots = obstacle_slots(scenarios)
     if shared:

@@ -349,11 +349,8 @@ def navigate_physics(scenario: Scenario, planner: str, seeds: Sequence[int], *,
     if planner != "dwa":
         algo = global_algo or "ghho"
         plans = fusion.global_plans(scenario, algo, seeds, global_config)
-        for i, p in enumerate(plans):
-            if p.success:
-                subgoal_list[i] = fusion.subgoals_from_path(gm, p.path, config)
-            else:
-                reasons[i] = f"global planner failed: {p.reason}"
+        subgoal_list = fusion.subgoals_from_paths(gm, [p.path if p.success else None for p in plans], config)
+        reasons = [None if p.success else f"global planner failed: {p.reason}" for p in plans]
     starts = np.stack([fusion._start_pose(scenario, s[0] if s is not None and len(s) else None)
                        for s in subgoal_list])
     subgoals, n_sub = fusion._pad_subgoals(subgoal_list)
