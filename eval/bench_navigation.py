@@ -178,7 +178,7 @@ def main(argv=None) -> int:
                        "robot_steps_per_s": steps / run_s,
                        "reached": int(res["reached"].sum()), "collision": int(res["collision"].sum()),
                        "stuck": int(res["stuck"].sum())}
-    if args.n <= 20_000:      # per-episode step counts, for the batching waste (docs/scaling.md)
+    if args.n <= 20_000:      # per-episode step counts, for the batching waste (docs/benchmarks.md, session 9)
         out["episodes"]["steps_each"] = res["steps"].astype(int).tolist()
     e = out["episodes"]
     print(f"[episodes {args.planner}] first call (compile + run) {first:.1f} s; run {run_s:.2f} s = "

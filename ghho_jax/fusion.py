@@ -187,7 +187,7 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
 def subgoals_from_paths(grid_maps, paths: list[Any], config: Any = None) -> list[Any]:
     """:func:`subgoals_from_path` of every path (``None`` stays ``None``); ``grid_maps`` is one
     map for all or one per path. The ``subgoal_clearance`` offsets of all paths on one map are a
-    single :func:`offset_points` call, so 100,000 plans cost ~0.1 ms each on the host, not ~1.2."""
+    single :func:`offset_points` call (paper-50: ~0.3-0.5 ms a plan on a 2-core host, was ~1.2)."""
     from ghho_jax.metrics import key_points
 
     maps = list(grid_maps) if isinstance(grid_maps, (list, tuple)) else [grid_maps] * len(paths)

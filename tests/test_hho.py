@@ -87,7 +87,8 @@ def test_results_feasible_and_curve_monotone(runs):
 @pytest.mark.parametrize("config", [
     {"population": 1}, {"iterations": 0}, {"levy_beta": float("nan")}, {"population": 2.5},
     {"segmented": True, "global_hawks": 60}, {"mutation": "yes"}, {"colour": 1},
-    {"encoding": "zigzag"}, {"box": -1.0}, {"mutation_tries": 0},
+    {"encoding": "zigzag"}, {"box": -1.0}, {"mutation_tries": 0}, {"mutation_slots": -1},
+    {"mutation_slots": 2.5},
 ])
 def test_bad_config(config):
     with pytest.raises(InputError):

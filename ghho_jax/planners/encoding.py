@@ -418,8 +418,8 @@ def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
     """Hard-constraint mutation (Sec. 2.2.3): re-draw colliding units (module docstring).
 
     ``x``: (D,) genes of one individual. The reference form of the rule: every unit's re-draws
-    are built and tested, and the bad ones are kept. Planners call :func:`repair_many`, which
-    gives the same genes (a test pins it) and costs a fraction."""
+    are built and tested, and only the units that need one take theirs. Planners call
+    :func:`repair_many`, which gives the same genes (a test pins it) at a fraction of the cost."""
     import jax
     import jax.numpy as jnp
 
