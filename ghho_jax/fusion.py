@@ -181,7 +181,7 @@ def subgoals_from_path(grid_map, path_grid: np.ndarray, config: Any = None) -> n
     cells) has key points ~0.2 m apart, inside the switching radius, and the robot looped
     around them (lab: 14.5-17.8 m driven for a 6.4 m global path; 8.6-9.3 m with the merge).
     Many paths at once: :func:`subgoals_from_paths` (the same result, one offset search)."""
-    return subgoals_from_paths([grid_map], [path_grid], config)[0]
+    return subgoals_from_paths(grid_map, [path_grid], config)[0]
 
 
 def subgoals_from_paths(grid_maps, paths: list[Any], config: Any = None) -> list[Any]:
@@ -191,8 +191,6 @@ def subgoals_from_paths(grid_maps, paths: list[Any], config: Any = None) -> list
     from ghho_jax.metrics import key_points
 
     maps = list(grid_maps) if isinstance(grid_maps, (list, tuple)) else [grid_maps] * len(paths)
-    if len(maps) == 1 and len(paths) != 1:
-        maps = maps * len(paths)
     if len(maps) != len(paths):
         raise InputError("grid_maps", len(maps), f"one map, or one per path ({len(paths)})")
     spacing = float(getattr(config, "subgoal_spacing", 0.0) or 0.0)

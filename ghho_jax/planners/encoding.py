@@ -63,8 +63,8 @@ avoid obstacles").
   around the current value (clipped to the box); the first draw whose two segments are free
   replaces the unit; if none is free the unit keeps its value (the fitness penalty ranks it).
   A unit's draws come from its own key (``fold_in(stage key, unit)``), so :func:`repair_many`
-  builds and tests them only for the units that need one (3-9 % of them) and gets the same
-  genes as :func:`repair`, the all-units reference form.
+  builds and tests them only for the units that need one (3-9 % of them), the whole population
+  at once.
 
 Host-side post-passes (options beyond the paper): :func:`shortcut` (greedy line of sight,
 reported apart) and :func:`refine` (any-angle refinement of the vertices to convex obstacle
@@ -377,15 +377,18 @@ def segments_ok(spec: Spec, prob: Problem, pts: Any, xp: Any = None) -> Any:
     return _seg_free(spec, prob, pts[..., :-1, :], pts[..., 1:, :], cols, xp)
 
 
+def _length(pts: Any, xp: Any) -> Any:
+    d = pts[..., 1:, :] - pts[..., :-1, :]
+    return xp.sqrt((d ** 2).sum(-1)).sum(-1)
+
+
 def fitness(spec: Spec, prob: Problem, x: Any, xp: Any = None) -> tuple[Any, Any]:
     """``(F, n_bad)`` of genes (..., D): length + penalty * colliding segments (module docstring)."""
     if xp is None:
         import jax.numpy as xp
     pts = decode(spec, prob, x, xp)
-    d = pts[..., 1:, :] - pts[..., :-1, :]
-    length = xp.sqrt((d ** 2).sum(-1)).sum(-1)
     nbad = (~segments_ok(spec, prob, pts, xp)).sum(-1)
-    return length + prob.penalty * nbad, nbad
+    return _length(pts, xp) + prob.penalty * nbad, nbad
 
 
 def fitness_with_flags(spec: Spec, prob: Problem, x: Any, ok: Any) -> Any:
@@ -393,10 +396,7 @@ def fitness_with_flags(spec: Spec, prob: Problem, x: Any, ok: Any) -> Any:
     (from :func:`repair_many`)."""
     import jax.numpy as jnp
 
-    pts = decode(spec, prob, x, jnp)
-    d = pts[..., 1:, :] - pts[..., :-1, :]
-    length = jnp.sqrt((d ** 2).sum(-1)).sum(-1)
-    return length + prob.penalty * (~ok).sum(-1)
+    return _length(decode(spec, prob, x, jnp), jnp) + prob.penalty * (~ok).sum(-1)
 
 
 def clip(prob: Problem, x: Any) -> Any:
@@ -417,58 +417,27 @@ def _unit_draws(key: Any, unit: Any, tries: int, genes_per_unit: int) -> Any:
 def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
     """Hard-constraint mutation (Sec. 2.2.3): re-draw colliding units (module docstring).
 
-    ``x``: (D,) genes of one individual. The reference form of the rule: every unit's re-draws
-    are built and tested, and only the units that need one take theirs. Planners call
-    :func:`repair_many`, which gives the same genes (a test pins it) at a fraction of the cost."""
-    import jax
-    import jax.numpy as jnp
-
-    u, g = spec.units, spec.genes_per_unit
-    lb = prob.lb.reshape(u, g)
-    ub = prob.ub.reshape(u, g)
-    cols = jnp.arange(u)
-    genes = x.reshape(u, g)
-    for stage, k in zip(("vertex", 0, 1), jax.random.split(key, 3)):
-        pts = decode(spec, prob, genes.reshape(-1), jnp)
-        ok = segments_ok(spec, prob, pts, jnp)                    # (U + 1,)
-        if stage == "vertex":      # first the units whose own vertex is on a blocked cell
-            mid = pts[1:-1]
-            bad = ~segment_free(prob.index, mid, mid, xp=jnp, max_columns=1)
-            select = jnp.ones(u, bool)
-        else:                      # then red-black over units with a colliding segment
-            bad = ~(ok[:-1] & ok[1:])                              # unit u: segments u, u + 1
-            select = (cols % 2) == stage
-        # draw i = 1..tries is uniform within i / tries of the box width around the current
-        # value: the first feasible one is the smallest change found
-        radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
-        off = jax.vmap(lambda c: _unit_draws(k, c, tries, g), out_axes=1)(cols) * radius
-        cand = jnp.clip(genes + off, lb, ub)
-        cpts = _unit_points(spec, prob, cand, jnp)                # (tries, U, 2)
-        left = jnp.broadcast_to(pts[:-2], cpts.shape)
-        right = jnp.broadcast_to(pts[2:], cpts.shape)
-        cok = (_seg_free(spec, prob, left, cpts, cols, jnp)
-               & _seg_free(spec, prob, cpts, right, cols + 1, jnp))   # (tries, U)
-        first = jnp.argmax(cok, axis=0)
-        found = cok.any(axis=0)
-        pick = jnp.take_along_axis(cand, first[None, :, None], axis=0)[0]
-        change = bad & found & select
-        genes = jnp.where(change[:, None], pick, genes)
-    return genes.reshape(-1)
+    ``x``: (D,) genes of one individual; :func:`repair_many` of that one row, in one round.
+    Planners call :func:`repair_many` on the whole population: the same genes (a test pins it)."""
+    return repair_many(spec, prob, x[None], key[None], tries)[0][0]
 
 
 def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots: int = 0) -> tuple[Any, Any]:
     """:func:`repair` of every row of ``x`` (M, D) with ``keys[i]`` (M,), and the segment-free
-    flags (M, U + 1) of the result: the same rule and the same random draws, but the ``tries``
-    re-draws are built and tested only for the units that need one (vertex on a blocked cell,
-    or a colliding segment at their red-black stage).
+    flags (M, U + 1) of the result.
 
-    Those are 3-9 % of the units of a GHHO population on paper-50 (20 hawks, 16 units), and
-    the re-draws were ~94 % of a GHHO iteration. Per stage, the indices of the units that need
-    one are gathered (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U in one
-    round); a ``fori_loop`` runs as many rounds as the stage needs, so no unit is skipped. Each
-    round reads the stage's starting genes, as :func:`repair` does. The segment flags are
-    computed once, after the vertex stage: a red-black stage changes only units whose two
-    neighbours stay, and a changed unit's two segments were just tested free."""
+    Three stages: (1) units whose own vertex lies on a blocked cell, then red-black over units
+    with a colliding segment, (2) even and (3) odd units. A unit that needs a re-draw tries
+    ``tries`` of them (draw ``i`` uniform within ``i / tries`` of the box width around its current
+    value, from the unit's own key ``fold_in(stage key, unit)``) and takes the first whose two
+    segments are free: the smallest change found. Only those units are drawn and tested -- 3-9 %
+    of the units of a GHHO population on paper-50 (20 hawks, 16 units), whose re-draw tests were
+    ~94 % of an iteration when every unit did them. Per stage their indices are gathered
+    (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U in one round); a
+    ``fori_loop`` runs as many rounds as the stage needs, so no unit is skipped, and every round
+    reads the stage's starting genes, so the round width never changes the result. The segment
+    flags are computed once, after the vertex stage: a red-black stage changes only units whose
+    two neighbours stay, and a changed unit's two segments were just tested free."""
     import jax
     import jax.numpy as jnp
 
@@ -476,51 +445,55 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
     u, g = spec.units, spec.genes_per_unit
     total = m * u
     width = total if slots <= 0 else min(int(slots), total)
+    padded = width * ((total + width - 1) // width)
     lb = prob.lb.reshape(u, g)
     ub = prob.ub.reshape(u, g)
     cols = jnp.arange(u)
-    genes = x.reshape(m, u, g)
     stage_keys = jax.vmap(lambda k: jax.random.split(k, 3))(keys)              # (M, 3)
     radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
-    padded = width * ((total + width - 1) // width)
-    ok = None
-    for s, stage in enumerate(("vertex", 0, 1)):
-        pts = decode(spec, prob, genes.reshape(m, -1), jnp)                   # (M, U + 2, 2)
-        if stage == "vertex":
-            mid = pts[:, 1:-1]
-            need = ~segment_free(prob.index, mid, mid, xp=jnp, max_columns=1)
-        else:
-            if ok is None:
-                ok = segments_ok(spec, prob, pts, jnp)                        # (M, U + 1)
-            need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols % 2) == stage)[None]
+
+    def redraw(genes, pts, need, stage):
+        """Genes after re-drawing the units in ``need`` (M, U), and which of them changed."""
         flat = need.reshape(-1)
         order = jnp.nonzero(flat, size=padded, fill_value=total)[0]
-        start = genes
 
-        def one_round(r, out, start=start, pts=pts, order=order, s=s):
+        def one_round(r, out):
             f = jax.lax.dynamic_slice(order, (r * width,), (width,))
             valid = f < total
             fc = jnp.minimum(f, total - 1)
             hawk, unit = fc // u, fc % u
             draws = jax.vmap(lambda k, c: _unit_draws(k, c, tries, g), out_axes=1)(
-                stage_keys[hawk, s], unit)                                     # (tries, K, G)
-            cand = jnp.clip(start[hawk, unit][None] + draws * radius[:, unit], lb[unit], ub[unit])
+                stage_keys[hawk, stage], unit)                                 # (tries, K, G)
+            cand = jnp.clip(genes[hawk, unit][None] + draws * radius[:, unit], lb[unit], ub[unit])
             cpts = _unit_points(spec, prob, cand, jnp, units=unit)             # (tries, K, 2)
             left = jnp.broadcast_to(pts[hawk, unit], cpts.shape)
             right = jnp.broadcast_to(pts[hawk, unit + 2], cpts.shape)
             cok = (_seg_free(spec, prob, left, cpts, unit, jnp)
                    & _seg_free(spec, prob, cpts, right, unit + 1, jnp))        # (tries, K)
-            first = jnp.argmax(cok, axis=0)
-            pick = jnp.take_along_axis(cand, first[None, :, None], axis=0)[0]
+            pick = jnp.take_along_axis(cand, jnp.argmax(cok, axis=0)[None, :, None], axis=0)[0]
             row = jnp.where(valid & cok.any(axis=0), hawk, m)                  # m: dropped
-            genes_out, changed = out
-            return genes_out.at[row, unit].set(pick, mode="drop"), changed.at[row, unit].set(True, mode="drop")
+            new, changed = out
+            return new.at[row, unit].set(pick, mode="drop"), changed.at[row, unit].set(True, mode="drop")
 
         rounds = (flat.sum() + width - 1) // width
-        genes, changed = jax.lax.fori_loop(0, rounds, one_round, (start, jnp.zeros((m, u), bool)))
-        if ok is not None:     # the two segments of a changed unit are free now
-            pad = jnp.zeros((m, 1), bool)
-            ok = ok | jnp.concatenate([changed, pad], 1) | jnp.concatenate([pad, changed], 1)
+        return jax.lax.fori_loop(0, rounds, one_round, (genes, jnp.zeros((m, u), bool)))
+
+    def decoded(genes):
+        return decode(spec, prob, genes.reshape(m, -1), jnp)                  # (M, U + 2, 2)
+
+    genes = x.reshape(m, u, g)
+    pts = decoded(genes)
+    mid = pts[:, 1:-1]
+    genes, _ = redraw(genes, pts, ~segment_free(prob.index, mid, mid, xp=jnp, max_columns=1), 0)
+    pts = decoded(genes)
+    ok = segments_ok(spec, prob, pts, jnp)                                    # (M, U + 1)
+    pad = jnp.zeros((m, 1), bool)
+    for stage in (1, 2):
+        need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols % 2) == stage - 1)[None]
+        genes, changed = redraw(genes, pts, need, stage)
+        ok = ok | jnp.concatenate([changed, pad], 1) | jnp.concatenate([pad, changed], 1)
+        if stage == 1:
+            pts = decoded(genes)
     return genes.reshape(m, -1), ok
 
 
