@@ -151,12 +151,14 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
         n_local = sum(local)
         print(f"[{kind} {Path(spec).stem}] {len(scenarios)} scenarios + optima in "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
+        by_planner: dict[str, list[dict]] = {}
         for planner in args.planners:
             t0 = time.perf_counter()
             res = navigate_batch(scenarios, planner, seeds, global_config=args.global_config,
                                  devices=args.devices)
             for e, opt in zip(res.episodes, optima):
                 e["over_optimum"] = e["length"] / opt if e["reached"] else None
+            by_planner[planner] = res.episodes
             sm = summarise(res.episodes)
             ov = mean_interval([e["over_optimum"] for e in res.episodes if e["over_optimum"] is not None])
             reasons: dict[str, int] = {}
@@ -179,9 +181,32 @@ def suite_rows(args, out: Path, kind: str) -> list[dict]:
                 "success_in_corridor_ci": list(wilson_interval(n_in, n_local)),
                 "wall_s": time.perf_counter() - t0,
             })
+            rows[-1].update(paired_with_reference(by_planner, planner))
             print(rows[-1], flush=True)
             write_table(rows, out / f"{kind}_suite")     # after every planner: a cut run keeps its rows
     return rows
+
+
+def paired_with_reference(by_planner: dict[str, list[dict]], planner: str,
+                          reference: str = "dwa") -> dict:
+    """Time to goal and length over the optimum of ``planner`` and of ``reference`` on the
+    episodes that *both* reached (the per-planner means are over each planner's own reached
+    episodes, so a planner that reaches harder scenarios looks slower there). Empty columns
+    when ``reference`` has not run (yet) or is the planner itself."""
+    from ghho_jax.fusion import mean_interval
+
+    keys = ("paired_n", "time_paired_s", "ref_time_paired_s", "length_over_opt_paired",
+            "ref_length_over_opt_paired")
+    if planner == reference or reference not in by_planner:
+        return {k: None for k in keys}
+    both = [(a, b) for a, b in zip(by_planner[planner], by_planner[reference])
+            if a["reached"] and b["reached"]]
+    return dict(zip(keys, (
+        len(both),
+        mean_interval([a["time_s"] for a, _ in both])["mean"],
+        mean_interval([b["time_s"] for _, b in both])["mean"],
+        mean_interval([a["over_optimum"] for a, _ in both])["mean"],
+        mean_interval([b["over_optimum"] for _, b in both])["mean"])))
 
 
 def main(argv=None) -> int:

@@ -152,13 +152,13 @@ def _control_fn(config: Any):
     import jax
     import jax.numpy as jnp
 
-    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target
+    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target, orbit_guard
     from ghho_jax.dwa.planner import dwa_step
     from ghho_jax.dwa.world import sense
 
     cfg = config
 
-    def one(world, pose, vel, t, goal, subs, n_sub, k, sensed, best_d, t_best):
+    def one(world, pose, vel, t, goal, subs, n_sub, k, sensed, best_d, t_best, turn, trap_off):
         pose = pose.astype(jnp.float32)
         t = t.astype(jnp.float32)
         sensed = sense(world, pose, sensed, cfg.sensor_range, cfg.sensor_fov)
@@ -172,10 +172,11 @@ def _control_fn(config: Any):
         t_best = jnp.where(switch, t, t_best)
         robot = jnp.concatenate([pose, vel.astype(jnp.float32)])
         aim = aim_target(cfg, world, pose, sensed, subs, n_sub, goal, k)
-        v, w, _ = dwa_step(cfg, world, robot, aim, t, sensed)
-        return jnp.stack([v, w]), k, sensed, best_d, t_best, tgt
+        turn, trap_off = orbit_guard(cfg, turn, trap_off, robot[4])
+        v, w, _ = dwa_step(cfg, world, robot, aim, t, sensed, ~trap_off)
+        return jnp.stack([v, w]), k, sensed, best_d, t_best, tgt, turn, trap_off
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, None, 0, 0, 0, 0, 0, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, None, 0, 0, 0, 0, 0, 0, 0, 0)))
 
 
 @functools.lru_cache(maxsize=16)
@@ -258,6 +259,8 @@ def run_physics_episodes(scenario: Scenario, config: Any, world: Any, starts: np
         tgt0 = np.where((n_sub > 0)[:, None], subgoals[:, 0], goal_m[None])
         best_d = jnp.asarray(np.hypot(*(tgt0 - starts[:, :2]).T), jnp.float32)
         t_best = jnp.zeros(b, jnp.float32)
+        turn = jnp.zeros(b, jnp.float32)
+        trap_off = jnp.zeros(b, bool)
 
         keys = ("t", "x", "y", "theta", "v", "w", "v_cmd", "w_cmd", "clearance", "valid")
         tr = {key: np.zeros((b, max_steps), bool if key == "valid" else np.float32) for key in keys}
@@ -274,8 +277,8 @@ def run_physics_episodes(scenario: Scenario, config: Any, world: Any, starts: np
             pose = np.asarray(state.pose, np.float32)
             vel = np.asarray(state.vel, np.float32)
             t = np.asarray(state.t, np.float32)
-            act, k, sensed, best_d, t_best, tgt = control(world, pose, vel, t, goal, subs, nsub, k,
-                                                          sensed, best_d, t_best)
+            act, k, sensed, best_d, t_best, tgt, turn, trap_off = control(
+                world, pose, vel, t, goal, subs, nsub, k, sensed, best_d, t_best, turn, trap_off)
             act = np.where(done[:, None], 0.0, np.asarray(act, np.float64))
             state = sim.step(state, act)
             steps_run = n + 1

@@ -122,7 +122,7 @@ def _replay_fn(config: Any, rule: str, every: int, keep: tuple[int, ...], sector
     import jax.numpy as jnp
     from jax import lax
 
-    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target
+    from ghho_jax.dwa.episode import _target, advance_subgoal, aim_target, orbit_guard
     from ghho_jax.dwa.planner import _dwa_step
     from ghho_jax.dwa.world import sense
 
@@ -156,8 +156,17 @@ def _replay_fn(config: Any, rule: str, every: int, keep: tuple[int, ...], sector
         tgt = jax.vmap(lambda p, sen, k: aim_target(cfg, world, p, sen, subgoals, n_sub, goal, k))(
             poses, sensed, k_dec)
 
-        _, _, info = jax.vmap(lambda st, g, tt, sen: _dwa_step(cfg, world, st, g, tt, sen))(
-            states, tgt, t, sensed)
+        # the orbit guard's state before each decision, from the angular velocities the
+        # robot had (the episodes and the physics controllers update it the same way)
+        def guard(carry, w):
+            carry = orbit_guard(cfg, *carry, w)
+            return carry, carry[1]
+
+        _, trap_off = lax.scan(guard, (jnp.zeros((), jnp.float32), jnp.zeros((), bool)),
+                               states[:, 4])
+        _, _, info = jax.vmap(lambda st, g, tt, sen, off: _dwa_step(cfg, world, st, g, tt, sen,
+                                                                     ~off))(
+            states, tgt, t, sensed, trap_off)
         cand = info.candidates[::every][:, keep_idx]                     # (Tc, Nc, K, 2)
         rows = states[::every]
         start_pt = jnp.broadcast_to(rows[:, None, None, :2], cand.shape[:2] + (1, 2))

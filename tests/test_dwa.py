@@ -610,6 +610,47 @@ def test_stalled_subgoal_is_dropped_but_never_the_goal():
     assert first_target(cfg.replace(subgoal_skip_stalled=0.0), 0, 9.0) == 0   # option off
 
 
+def test_orbit_guard_counts_recent_turning_with_hysteresis():
+    # orbit_guard (a navigation fix): the turning of the last ~tau seconds is a leaky integral of
+    # |w| dt; past orbit_guard turns the dynamic weighting is suspended, below half it resumes
+    from ghho_jax.dwa.episode import orbit_guard
+
+    assert default_config("qbot2e").orbit_guard == 1.0                # in NAV_FIXES
+    assert default_config("qbot2e", nav_fixes=False).orbit_guard == 0.0
+    cfg = default_config("qbot2e", orbit_guard=1.0, orbit_guard_tau=10.0)
+    acc, off = jnp.float32(0.0), jnp.zeros((), bool)
+    on_at = off_at = None
+    for i in range(400):                  # 1 rad/s for 20 s, then straight on
+        acc, off = orbit_guard(cfg, acc, off, jnp.float32(1.0 if i < 200 else 0.0))
+        if bool(off) and on_at is None:
+            on_at = (i + 1) * cfg.dt
+        if on_at is not None and not bool(off) and off_at is None:
+            off_at = (i + 1) * cfg.dt
+    # 10 (1 - exp(-t / 10)) = 2 pi at t = 9.9 s; after 20 s it holds 8.65 rad, and
+    # 8.65 exp(-t / 10) = pi 10.1 s after the turning stopped
+    assert 9.0 < on_at < 11.0
+    assert 29.5 < off_at < 31.0
+    # turning back and forth counts too (|w|); off: nothing is accumulated
+    acc, off = orbit_guard(cfg.replace(orbit_guard=0.0), jnp.float32(0.0), jnp.zeros((), bool),
+                           jnp.float32(3.0))
+    assert float(acc) == 0.0 and not bool(off)
+
+
+def test_orbit_guard_suspends_the_dynamic_weighting():
+    # the wall of test_dynamic_weighting_with_the_target_behind, target ahead beyond it: flagged,
+    # unless the step is told that the dynamic weighting is suspended
+    sensed = jnp.zeros((1,), bool)
+    occ = empty()
+    occ[CY - 8:CY + 9, 30] = True
+    w = world_of(occ)
+    state = jnp.array([20.0, CY + 0.5, 0.0, 1.0, 0.0], jnp.float32)
+    ahead = jnp.array([45.0, CY + 0.5])
+    step = jitted_step(default_config())
+    assert bool(step(w, state, ahead, 0.0, sensed, True)[2].dynamic_weighting)
+    assert not bool(step(w, state, ahead, 0.0, sensed, False)[2].dynamic_weighting)
+    assert bool(dwa_step(default_config(), w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
+
+
 def test_detour_target_goes_round_a_sensed_wall_and_is_off_by_default():
     # subgoal_detour (option): a target hidden behind a sensed wall is replaced by the cheapest
     # cell of a local wavefront within detour_lookahead -- past the wall's end, never through it

@@ -144,6 +144,23 @@ of the route; the way round runs through another corridor, out of any local plan
   ``ghho-dwa-replan`` failures on 200 static paper-50 scenarios; replanning could not move them).
   200 static paper-50 scenarios, GHHO 20 x 40: ``ghho-dwa`` 137 -> 144 reached (9 gained, 2
   lost), ``ghho-dwa-replan`` 196 -> 200. The paper's figure tests (Figs. 6, 7) pass either way.
+* ``orbit_guard`` = 1 turn (session 10; :func:`ghho_jax.dwa.episode.orbit_guard`): the turning
+  of the last ~``orbit_guard_tau`` = 10 s (a leaky integral of ``|w| dt``, updated before every
+  decision with the robot's angular velocity) suspends the dynamic weighting once it exceeds one
+  full turn, until it falls below half a turn. The 14 orbits among the failures of 200 static
+  paper-50 scenarios (seeds 10000-10199) were limit cycles of the dynamic weighting: facing a
+  wall between it and the target, the robot turns away (negative heading weight), the target
+  falls behind (``trap_target_ahead`` lifts the weighting), it turns back into the wall, and so
+  on, circling at ~0.5 m radius for the rest of the episode; with the dynamic weighting off 9 of
+  the 14 were reached (but the whole suite fell from 174 to 169: it helps elsewhere). Paired,
+  GHHO 20 x 40, QBot 2e, ``ghho-dwa`` reached: seeds 10000-10199 174 -> **179** (10 gained, 5
+  lost; 0.75 turns: 181; 1.5: 179; 0.5: 183), seeds 10200-10599 357 -> **362** (16 / 11; 0.5
+  turns: 355), 0 collisions in all; dynamic (+ 2 moving discs), seeds 10000-10199: 173 -> 174
+  reached, 6 -> 6 at-fault collisions (0.75 turns: 170 / 9). Together +10 of 600 static
+  scenarios (26 gained, 16 lost; a sign test gives p ~ 0.16, so this is a small effect whose
+  mechanism, not its significance, is established); seven of the gained scenarios are gained at
+  every threshold tried. The episodes, the physics controllers and the replay
+  (:mod:`ghho_jax.replay`) update it the same way.
 * ``moving_margin`` = 0.2 m (session 6) and ``moving_margin_rate`` = 0.1 m/s (session 8):
   in the rollouts a sensed moving obstacle's footprint grows by ``moving_margin + rate * t``
   (m; ``t`` the prediction time). The constant-velocity prediction is wrong where a disc turns
@@ -238,6 +255,9 @@ class DWAConfig:
     trap_ignore_border: bool = False  # navigation fix: rays stopped by the map border do not hit
     trap_target_ahead: bool = False   # option: dynamic weighting only with the target within 90 deg
     #                                   of the heading (the fan then lies between robot and target)
+    orbit_guard: float = 0.0          # navigation fix (episodes): dynamic weighting suspended while
+    #                                   the robot has turned this many turns within ~orbit_guard_tau
+    orbit_guard_tau: float = 10.0     # time constant (s) of that turn count (a leaky integrator)
     # ---- target attraction (Sec. 3.1.5)
     attraction_weight: float = 0.3
     los_samples: int = 48
@@ -319,12 +339,12 @@ class DWAConfig:
         for f in ("radius", "v_max", "w_max", "acc_v", "acc_w", "brake_v", "brake_w", "v_res",
                   "w_res", "dt", "horizon", "sector_k", "sector_delta", "sector_tau",
                   "sensor_range", "sensor_fov", "subgoal_radius", "goal_tolerance", "stuck_time",
-                  "clearance_cap", "detour_cell", "detour_lookahead"):
+                  "clearance_cap", "detour_cell", "detour_lookahead", "orbit_guard_tau"):
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
                   "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin", "subgoal_skip_stalled",
-                  "moving_margin_rate", "detour_margin"):
+                  "moving_margin_rate", "detour_margin", "orbit_guard"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))
@@ -374,7 +394,8 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
                  subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True,
-                 subgoal_skip_stalled=8.0, moving_margin=0.2, moving_margin_rate=0.1)
+                 subgoal_skip_stalled=8.0, moving_margin=0.2, moving_margin_rate=0.1,
+                 orbit_guard=1.0)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
 

@@ -64,6 +64,8 @@ class EpisodeState(NamedTuple):
     max_dw: Any
     sum_dth: Any
     t_goal: Any
+    turn_acc: Any    # recent turning (rad), leaky over orbit_guard_tau (the orbit_guard option)
+    trap_off: Any    # dynamic weighting suspended by the orbit guard
 
 
 class Traces(NamedTuple):
@@ -225,6 +227,22 @@ def advance_subgoal(cfg: DWAConfig, world: World, pose: Any, sensed: Any, subgoa
     return k_new
 
 
+def orbit_guard(cfg: DWAConfig, turn_acc: Any, trap_off: Any, w: Any) -> tuple[Any, Any]:
+    """The ``orbit_guard`` navigation fix (config docstring), updated before each control
+    decision with the robot's current angular velocity ``w`` (the one it has turned at over the
+    last period): ``(turn_acc, trap_off)``. ``turn_acc`` is the turning (rad) of the last
+    ~``orbit_guard_tau`` seconds, a leaky integral of ``|w| dt``; the decision is taken with the
+    dynamic weighting suspended while ``trap_off``, which is set once ``turn_acc`` exceeds
+    ``orbit_guard`` full turns and cleared when it falls below half of that. Off (0): both stay
+    as they are (zero, False). The kinematic episodes, the physics controllers and
+    :mod:`ghho_jax.replay` all call this."""
+    if cfg.orbit_guard <= 0:
+        return turn_acc, trap_off
+    acc = turn_acc * math.exp(-cfg.dt / cfg.orbit_guard_tau) + jnp.abs(w) * cfg.dt
+    limit = 2.0 * math.pi * cfg.orbit_guard
+    return acc, jnp.where(trap_off, acc > 0.5 * limit, acc > limit)
+
+
 def episode(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any, n_subgoals: Any,
             max_steps: int, t0: Any = 0.0, sensed0: Any = None) -> tuple[EpisodeResult, Traces]:
     """One episode, pure (``jit``/``vmap``-able; ``config`` and ``max_steps`` static).
@@ -262,7 +280,7 @@ def initial_state(config: DWAConfig, world: World, start: Any, goal: Any, subgoa
         best_d=jnp.sqrt(jnp.sum((tgt0 - start[:2]) ** 2)), t_best=t0,
         steps=jnp.zeros((), jnp.int32), length=zero,
         min_clear=true_clearance(world, start[:2], t0), max_w=zero, max_dw=zero, sum_dth=zero,
-        t_goal=jnp.full((), jnp.nan, f32))
+        t_goal=jnp.full((), jnp.nan, f32), turn_acc=zero, trap_off=jnp.zeros((), bool))
 
     return init
 
@@ -294,7 +312,8 @@ def step_fn(config: DWAConfig, world: World, goal: Any, subgoals: Any, n_subgoal
         best_d = jnp.where(switch, d_tgt, s.best_d)
         t_best = jnp.where(switch, s.t, s.t_best)
 
-        v, w, info = dwa_step(cfg, world, s.robot, aim, s.t, sensed)
+        turn_acc, trap_off = orbit_guard(cfg, s.turn_acc, s.trap_off, s.robot[4])
+        v, w, info = dwa_step(cfg, world, s.robot, aim, s.t, sensed, ~trap_off)
         x, y, th = pose[0], pose[1], pose[2]
         nx = x + v * jnp.cos(th) * cfg.dt              # Eq. (14)
         ny = y + v * jnp.sin(th) * cfg.dt              # Eq. (15)
@@ -320,7 +339,7 @@ def step_fn(config: DWAConfig, world: World, goal: Any, subgoals: Any, n_subgoal
             max_w=jnp.maximum(s.max_w, jnp.abs(w)),
             max_dw=jnp.maximum(s.max_dw, jnp.abs(w - s.robot[4])),
             sum_dth=s.sum_dth + jnp.abs(w) * cfg.dt,
-            t_goal=jnp.where(reached, t1, s.t_goal))
+            t_goal=jnp.where(reached, t1, s.t_goal), turn_acc=turn_acc, trap_off=trap_off)
         active = ~s.done & (idx < max_steps)
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, s)
         tr = Traces(x=out.robot[0], y=out.robot[1], theta=out.robot[2], v=out.robot[3],

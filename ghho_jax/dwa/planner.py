@@ -238,21 +238,22 @@ def line_of_sight(config: DWAConfig, world: World, xy: Any, goal: Any, dist_fn: 
 
 
 def dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t: Any,
-             sensed: Any) -> tuple[Any, Any, StepInfo]:
+             sensed: Any, trap_allowed: Any = True) -> tuple[Any, Any, StepInfo]:
     """One control step. ``robot_state`` = ``[x, y, theta, v, w]`` (m, rad, m/s, rad/s),
     ``subgoal`` (2,) m, ``t`` the time (s, for the moving obstacles), ``sensed`` (U,) bool mask of
-    the unknown boxes the robot knows. Returns ``(v, w, StepInfo)``. Pure; jit with
+    the unknown boxes the robot knows, ``trap_allowed`` () bool: False suspends the dynamic
+    weighting (the episode's ``orbit_guard`` option). Returns ``(v, w, StepInfo)``. Pure; jit with
     ``config`` static (it is a static pytree, so ``jax.jit(dwa_step)`` works directly). Called
     outside any trace (eagerly) it runs the cached :func:`jitted_step` instead of dispatching
     its few hundred operations one by one."""
-    args = (world, robot_state, subgoal, t, sensed)
+    args = (world, robot_state, subgoal, t, sensed, trap_allowed)
     if not any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
         return jitted_step(config)(*args)
     return _dwa_step(config, *args)
 
 
 def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t: Any,
-              sensed: Any) -> tuple[Any, Any, StepInfo]:
+              sensed: Any, trap_allowed: Any = True) -> tuple[Any, Any, StepInfo]:
     robot_state = jnp.asarray(robot_state, jnp.float32)
     subgoal = jnp.asarray(subgoal, jnp.float32)
     t = jnp.asarray(t, jnp.float32)
@@ -398,7 +399,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     else:
         los = jnp.zeros((), bool)
     attract = los if cfg.use_attraction else jnp.zeros((), bool)
-    dyn = trapped & ~attract
+    dyn = trapped & ~attract & trap_allowed
     if cfg.trap_target_ahead:
         # the fan's axis is the heading: with the target behind, the "continuous obstacle" is not
         # between robot and target, and a negative heading weight would hold the robot facing it

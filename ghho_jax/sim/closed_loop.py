@@ -79,6 +79,8 @@ def go_to_goal_controller(k_v: float = 0.8, k_w: float = 2.5, v_max: float = 0.5
 class DWAState(NamedTuple):
     k: Any        # [B] index of the current target (n_subgoals = the goal)
     sensed: Any   # [B, U] bool
+    turn: Any     # [B] recent turning (rad), the orbit_guard navigation fix (dwa.episode)
+    trap_off: Any  # [B] bool: the dynamic weighting suspended by it
 
 
 class DWAController:
@@ -140,31 +142,35 @@ class DWAController:
         import jax.numpy as jnp
 
         return DWAState(k=jnp.zeros(self.batch, jnp.int32),
-                        sensed=jnp.zeros(self.world.box_valid.shape, bool))
+                        sensed=jnp.zeros(self.world.box_valid.shape, bool),
+                        turn=jnp.zeros(self.batch, jnp.float32),
+                        trap_off=jnp.zeros(self.batch, bool))
 
     def __call__(self, obs: Observation, cstate: DWAState):
         import jax
         import jax.numpy as jnp
 
-        from ghho_jax.dwa.episode import advance_subgoal, aim_target
+        from ghho_jax.dwa.episode import advance_subgoal, aim_target, orbit_guard
         from ghho_jax.dwa.planner import dwa_step
         from ghho_jax.dwa.world import sense
 
         cfg = self.config
 
-        def one(world, pose, vel, t, goal, subs, n_sub, k, sensed):
+        def one(world, pose, vel, t, goal, subs, n_sub, k, sensed, turn, trap_off):
             pose = pose.astype(jnp.float32)
             sensed = sense(world, pose, sensed, cfg.sensor_range, cfg.sensor_fov)
             # the episode's switching rule (radius, or visible/passed: DWAConfig.subgoal_switch)
             k = advance_subgoal(cfg, world, pose, sensed, subs, n_sub, goal, k)
             robot = jnp.concatenate([pose, vel.astype(jnp.float32)])
             aim = aim_target(cfg, world, pose, sensed, subs, n_sub, goal, k)
-            v, w, _ = dwa_step(cfg, world, robot, aim, t.astype(jnp.float32), sensed)
-            return jnp.stack([v, w]), k, sensed
+            turn, trap_off = orbit_guard(cfg, turn, trap_off, robot[4])
+            v, w, _ = dwa_step(cfg, world, robot, aim, t.astype(jnp.float32), sensed, ~trap_off)
+            return jnp.stack([v, w]), k, sensed, turn, trap_off
 
-        act, k, sensed = jax.vmap(one)(self.world, obs.pose, obs.vel, obs.t, obs.goal,
-                                       self.subgoals, self.n_subgoals, cstate.k, cstate.sensed)
-        return act, DWAState(k=k, sensed=sensed)
+        act, k, sensed, turn, trap_off = jax.vmap(one)(
+            self.world, obs.pose, obs.vel, obs.t, obs.goal, self.subgoals, self.n_subgoals,
+            cstate.k, cstate.sensed, cstate.turn, cstate.trap_off)
+        return act, DWAState(k=k, sensed=sensed, turn=turn, trap_off=trap_off)
 
 
 # ---------------------------------------------------------------------------------------------
