@@ -364,6 +364,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ghho_jax.compile_cache import enable
+
+    enable()             # compiled programs kept across runs (ghho_jax/compile_cache.py)
     try:
         return int(args.func(args) or 0)
     except (InputError, OSError) as exc:
