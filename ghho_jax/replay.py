@@ -156,14 +156,16 @@ def _replay_fn(config: Any, rule: str, every: int, keep: tuple[int, ...], sector
         tgt = jax.vmap(lambda p, sen, k: aim_target(cfg, world, p, sen, subgoals, n_sub, goal, k))(
             poses, sensed, k_dec)
 
-        # the orbit guard's state before each decision, from the angular velocities the
-        # robot had (the episodes and the physics controllers update it the same way)
+        # the orbit guard's state at each decision, from the angular velocities the robot had
+        # at the start and at every earlier decision (the episodes and the physics controllers
+        # update it the same way); the start's own decision is not replayed
         def guard(carry, w):
             carry = orbit_guard(cfg, *carry, w)
             return carry, carry[1]
 
         _, trap_off = lax.scan(guard, (jnp.zeros((), jnp.float32), jnp.zeros((), bool)),
-                               states[:, 4])
+                               jnp.concatenate([start[4:5], states[:, 4]]))
+        trap_off = trap_off[1:]
         _, _, info = jax.vmap(lambda st, g, tt, sen, off: _dwa_step(cfg, world, st, g, tt, sen,
                                                                      ~off))(
             states, tgt, t, sensed, trap_off)
