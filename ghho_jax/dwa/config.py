@@ -147,11 +147,11 @@ of the route; the way round runs through another corridor, out of any local plan
 * ``orbit_guard`` = 1 turn (session 10; :func:`ghho_jax.dwa.episode.orbit_guard`): the turning
   of the last ~``orbit_guard_tau`` = 10 s (a leaky integral of ``|w| dt``, updated before every
   decision with the robot's angular velocity) suspends the dynamic weighting once it exceeds one
-  full turn, until it falls below half a turn. The 14 orbits among the failures of 200 static
-  paper-50 scenarios (seeds 10000-10199) were limit cycles of the dynamic weighting: facing a
-  wall between it and the target, the robot turns away (negative heading weight), the target
-  falls behind (``trap_target_ahead`` lifts the weighting), it turns back into the wall, and so
-  on, circling at ~0.5 m radius for the rest of the episode; with the dynamic weighting off 9 of
+  full turn, until it falls below half a turn. Of the 14 orbits among the failures of 200 static
+  paper-50 scenarios (seeds 10000-10199), the 5 plotted circled at ~0.5 m radius in front of a
+  wall between the robot and its target, the cycle the rules allow: facing the wall, the robot
+  turns away (negative heading weight), the target falls behind (``trap_target_ahead`` lifts
+  the weighting), it turns back into the wall, and so on; with the dynamic weighting off 9 of
   the 14 were reached (but the whole suite fell from 174 to 169: it helps elsewhere). Paired,
   GHHO 20 x 40, QBot 2e, ``ghho-dwa`` reached: seeds 10000-10199 174 -> **179** (10 gained, 5
   lost; 0.75 turns: 181; 1.5: 179; 0.5: 183), seeds 10200-10599 357 -> **362** (16 / 11; 0.5
