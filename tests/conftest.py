@@ -11,8 +11,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from ghho_jax.compile_cache import OFF     # imports no JAX: the variables below are read at its import
+
 _setting = os.environ.get("GHHO_JAX_TEST_COMPILE_CACHE", "").strip()
-if _setting.lower() not in ("off", "0", "no", "false") and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+if _setting.lower() not in OFF and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _setting or str(
         Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax-compile")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")

@@ -241,16 +241,17 @@ def small_scenario():
 REPLAY_STEPS = 150
 
 
-@pytest.fixture(scope="module")
-def kinematic_run():
-    """A real kinematic ghho-dwa episode (any-angle key points as subgoals, for speed), run once
-    by ``dwa.run_episodes`` -- the episode function ``navigate`` runs -- so that the full
-    ``Traces`` (with ``target``) are at hand; returns ``(NavResult, Traces)``."""
+def _kinematic_episode(**overrides):
+    """A real kinematic ghho-dwa episode of ``small_scenario`` (any-angle key points as
+    subgoals, for speed; DWA config ``overrides``), run by ``dwa.run_episodes`` -- the episode
+    function ``navigate`` runs. Returns ``(NavResult, Traces, config, start state)``."""
     from ghho_jax import fusion
     from ghho_jax.dwa import run_episodes
 
     sc = small_scenario()
     cfg = fusion.dwa_config(sc, "ghho-dwa")
+    if overrides:
+        cfg = cfg.replace(**overrides)
     plan = fusion.global_plans(sc, "anyangle", [0], None)[0]
     kp = fusion.subgoals_from_path(sc.grid_map, plan.path)
     start = fusion._start_pose(sc, kp[0])
@@ -263,6 +264,14 @@ def kinematic_run():
     row = {"seed": 0, "reached": bool(res.reached[0]), "steps": int(res.steps[0])}
     nav = fusion.NavResult(sc, "ghho-dwa", "kinematic", [row], [plan.path], [kp], traces,
                            scenarios=[sc])
+    return nav, tr, cfg, start
+
+
+@pytest.fixture(scope="module")
+def kinematic_run():
+    """:func:`_kinematic_episode` at the default config, run once so that the full ``Traces``
+    (with ``target``) are at hand; returns ``(NavResult, Traces)``."""
+    nav, tr, _, _ = _kinematic_episode()
     return nav, tr
 
 
@@ -298,19 +307,10 @@ def test_replay_follows_the_orbit_guard():
     """With a guard low enough to switch the dynamic weighting off and on within the episode, the
     replay (which rebuilds the guard from the recorded angular velocities) still chooses the
     recorded (v, w)."""
-    from ghho_jax import fusion, replay
-    from ghho_jax.dwa import run_episodes
+    from ghho_jax import replay
     from ghho_jax.dwa.episode import orbit_guard
 
-    sc = small_scenario()
-    cfg = fusion.dwa_config(sc, "ghho-dwa").replace(orbit_guard=0.02, orbit_guard_tau=2.0)
-    plan = fusion.global_plans(sc, "anyangle", [0], None)[0]
-    kp = fusion.subgoals_from_path(sc.grid_map, plan.path)
-    start = fusion._start_pose(sc, kp[0])
-    goal = sc.grid_map.to_world(np.asarray(sc.goal, float) + 0.5)
-    sub, n_sub = fusion._pad_subgoals([kp])
-    res, tr = run_episodes(cfg, fusion.world_for(sc), start[None], goal[None], sub, n_sub,
-                           REPLAY_STEPS)
+    nav, tr, cfg, start = _kinematic_episode(orbit_guard=0.02, orbit_guard_tau=2.0)
     valid = np.asarray(tr.valid[0])
     w = np.asarray(tr.w[0])[valid]
     acc, off, flags = 0.0, False, []
@@ -318,11 +318,6 @@ def test_replay_follows_the_orbit_guard():
         acc, off = orbit_guard(cfg, acc, off, wi)
         flags.append(bool(off))
     assert any(flags) and not all(flags)               # the guard switched within the episode
-    traces = {k: np.asarray(getattr(tr, k)) for k in ("t", "x", "y", "theta", "v", "w",
-                                                     "clearance", "valid")}
-    row = {"seed": 0, "reached": bool(res.reached[0]), "steps": int(res.steps[0])}
-    nav = fusion.NavResult(sc, "ghho-dwa", "kinematic", [row], [plan.path], [kp], traces,
-                           scenarios=[sc])
     rep, ok = replay.replay_result(nav, 0, config=cfg, every=1)
     assert replay.agreement(rep, np.asarray(tr.v[0])[ok], w) >= 0.99
 
