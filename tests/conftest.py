@@ -1,10 +1,19 @@
-"""Test-session set-up: one persistent JAX compilation cache for every process of the run.
+"""Test-session set-up, in the environment before JAX is imported, so that both xdist workers, the
+notebook kernels and the CLI subprocesses inherit it.
 
-Set in the environment before JAX is imported, so both xdist workers, the notebook kernels and
-the CLI subprocesses inherit it (ghho_jax/compile_cache.py): a program compiled by one is loaded
-by the others. The directory is under ``.pytest_cache/`` (ignored by git, removed by ``make
-clean``); a clean clone -- CI -- starts with it empty. ``GHHO_JAX_TEST_COMPILE_CACHE=off``
-runs without it.
+* One persistent JAX compilation cache for every process of the run (ghho_jax/compile_cache.py):
+  a program compiled by one is loaded by the others. The directory is under ``.pytest_cache/``
+  (ignored by git, removed by ``make clean``); a clean clone -- CI -- starts with it empty.
+  ``GHHO_JAX_TEST_COMPILE_CACHE=off`` runs without it.
+* XLA's CPU code generation at LLVM optimisation level 0 (``--xla_backend_optimization_level=0``
+  appended to ``XLA_FLAGS``). The suite is mostly compilation: a GHHO program took 15.1 s to
+  compile at the default level and 5.4 s at 0. The level changes how XLA's kernels are compiled,
+  not what they compute (the HLO passes, fusion included, are the same), so every behaviour the
+  tests assert holds at either level; the one test about the last bits of the default
+  compilation (the batch-width independence of ``test_ghho.py``) runs in a subprocess without
+  the flag (:func:`without_test_xla_opt`). ``GHHO_JAX_TEST_XLA_OPT=default`` keeps XLA's default
+  level for the whole run, ``=N`` uses level N; an ``XLA_FLAGS`` that already sets the level is
+  left alone.
 """
 from __future__ import annotations
 
@@ -13,9 +22,21 @@ from pathlib import Path
 
 from ghho_jax.compile_cache import OFF     # imports no JAX: the variables below are read at its import
 
+_OPT_FLAG = "--xla_backend_optimization_level"
+
 _setting = os.environ.get("GHHO_JAX_TEST_COMPILE_CACHE", "").strip()
 if _setting.lower() not in OFF and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _setting or str(
         Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax-compile")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
+_opt = os.environ.get("GHHO_JAX_TEST_XLA_OPT", "1").strip()
+if _opt.lower() not in ("", "default") and _OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    if not _opt.isdigit():
+        raise ValueError(f"GHHO_JAX_TEST_XLA_OPT={_opt!r}: expected 'default' or a level 0-3")
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_OPT_FLAG}={_opt}".strip()
+
+
+def without_test_xla_opt(flags: str) -> str:
+    """``flags`` (an ``XLA_FLAGS`` value) without the optimisation level this file adds."""
+    return " ".join(f for f in flags.split() if not f.startswith(_OPT_FLAG + "="))

@@ -1,6 +1,11 @@
 """GHHO improvements (Sec. 2.2): Circle-Tent map (Eq. 13), global group, mutation; solves maps."""
+import json
 import math
+import os
 import pathlib
+import subprocess
+import sys
+import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -12,9 +17,11 @@ from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.maps.gridmap import GridMap
 from ghho_jax.planners import ghho
 
+from conftest import without_test_xla_opt
 from test_hho import CFG, GOAL, MAP, START
 
 DATA = pathlib.Path(__file__).parent / "data"
+ROOT = DATA.parents[1]
 
 
 def hand_circle_tent(x, a=0.499, xt=0.1, xc=0.9):
@@ -156,20 +163,39 @@ def test_plan_many_matches_single_problem_runs_and_reports_unreachable():
 def test_a_run_does_not_depend_on_its_batch_on_the_cpu():
     """Same seed, same result, whatever the batch size or the position in it: on the CPU the
     planners run at the fixed width ``CPU_DEVICE_BATCH`` by default (at the whole-shard width,
-    ``device_batch=0``, 4 of these 6 runs changed in their last bits in a batch of 9)."""
-    from ghho_jax.maps import builtin_scenario
-    from ghho_jax.planners.common import CPU_DEVICE_BATCH, default_device_batch
+    ``device_batch=0``, 4 of these 6 runs changed in their last bits in a batch of 9).
 
-    assert jax.default_backend() != "cpu" or default_device_batch() == CPU_DEVICE_BATCH
-    sc = builtin_scenario("paper-20")
+    Run in a subprocess at XLA's default optimisation level: the width dependence comes from the
+    LLVM code generation that the rest of the suite turns down to save compile time
+    (tests/conftest.py), so only the users' compilation can show it."""
+    code = textwrap.dedent("""
+        import json, os
+        import jax
+        from ghho_jax import planning
+        from ghho_jax.maps import builtin_scenario
+        from ghho_jax.planners.common import CPU_DEVICE_BATCH, default_device_batch
 
-    def plan(seeds):
-        rs = planning.get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=seeds,
-                                          config={"population": 8, "iterations": 8})
-        return {s: (r.extra["fitness"], tuple(r.extra["curve"]), r.path.tobytes())
-                for s, r in zip(seeds, rs)}
+        assert jax.default_backend() != "cpu" or default_device_batch() == CPU_DEVICE_BATCH
+        sc = builtin_scenario("paper-20")
 
-    base = plan(list(range(6)))
-    for seeds in ([2], [5, 4, 3, 2, 1, 0], list(range(9))):
-        got = plan(seeds)
-        assert all(got[s] == base[s] for s in seeds if s in base), seeds
+        def plan(seeds):
+            rs = planning.get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=seeds,
+                                              config={"population": 8, "iterations": 8})
+            return {s: [float(r.extra["fitness"]), [float(c) for c in r.extra["curve"]],
+                        r.path.tobytes().hex()] for s, r in zip(seeds, rs)}
+
+        base = plan(list(range(6)))
+        diff = []
+        for seeds in ([2], [5, 4, 3, 2, 1, 0], list(range(9))):
+            got = plan(seeds)
+            diff.append([s for s in seeds if s in base and got[s] != base[s]])
+        print(json.dumps({"diff": diff, "xla_flags": os.environ.get("XLA_FLAGS", "")}))
+    """)
+    env = {**os.environ, "XLA_FLAGS": without_test_xla_opt(os.environ.get("XLA_FLAGS", "")),
+           "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "optimization_level" not in out["xla_flags"]
+    assert out["diff"] == [[], [], []]

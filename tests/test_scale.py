@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 PRELUDE = textwrap.dedent("""
     import os, sys, json
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
     import jax, numpy as np
     assert len(jax.devices()) == 4
 """)
