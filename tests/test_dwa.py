@@ -238,6 +238,7 @@ def test_dynamic_weighting_with_the_target_behind():
 
 
 # --------------------------------------------------------------------------- the paper's figures
+@pytest.mark.slow
 def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
     w = fig6_world()
     start, goal = [13.0, CY, 0.0], [37.0, CY]
@@ -358,6 +359,7 @@ def test_subgoals_are_followed_in_order(cfgs):
     assert np.asarray(tr.y)[v].max() > 36.0                  # it went up to the subgoals
 
 
+@pytest.mark.slow
 def test_batched_episodes_match_single(cfgs):
     w = world_of(empty())
     starts = np.array([[10.0, CY, 0.0], [12.0, 20.0, 0.5]])
@@ -372,6 +374,7 @@ def test_batched_episodes_match_single(cfgs):
     assert np.asarray(resw.reached).all()
 
 
+@pytest.mark.slow
 def test_one_map_obstacle_batch_equals_the_fully_stacked_batch():
     """stack_obstacles (one known map stored once, the obstacles stacked) runs the same episodes
     as stack_worlds (every leaf stacked), bit for bit, traced and results-only, and the map's
@@ -533,6 +536,7 @@ def test_subgoal_covered_by_a_sensed_box_is_skipped():
     assert int(k) == 0
 
 
+@pytest.mark.slow
 def test_results_only_episodes_equal_traced_ones():
     """fusion._run_dwa(traces=False) (the speed benchmark's mode: no (B, max_steps) buffers)
     gives the same per-episode flags and step counts as the traced run, and the traced early-exit
@@ -651,6 +655,7 @@ def test_orbit_guard_suspends_the_dynamic_weighting():
     assert bool(dwa_step(default_config(), w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
 
 
+@pytest.mark.slow
 def test_detour_target_goes_round_a_sensed_wall_and_is_off_by_default():
     # subgoal_detour (option): a target hidden behind a sensed wall is replaced by the cheapest
     # cell of a local wavefront within detour_lookahead -- past the wall's end, never through it

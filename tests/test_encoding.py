@@ -122,6 +122,7 @@ def test_repair_fixes_a_blocked_dimension():
 
 
 @pytest.mark.parametrize("encoding, round_rows", [("waypoints", True), ("column", False)])
+@pytest.mark.slow
 def test_repair_many_equals_repair_of_every_row(encoding, round_rows):
     """The compacted population repair is the per-hawk rule, bit for bit, and its segment
     flags are those of its result, whatever the round

@@ -99,6 +99,7 @@ def nav_results():
     return {p: navigate(sc, p, [0, 1], **common) for p in ("ghho", "ghho-dwa")}, sc
 
 
+@pytest.mark.slow
 def test_fusion_episode_fields(nav_results):
     results, sc = nav_results
     for planner, res in results.items():
@@ -176,6 +177,7 @@ def test_bad_navigation_input():
         navigate(sc, "dwa", [0], max_steps=0)
 
 
+@pytest.mark.slow
 def test_replanning_resumes_and_sees_obstacles():
     from ghho_jax.fusion import navigate
     from ghho_jax.replan import _advance, _sensed_boxes

@@ -160,6 +160,7 @@ def test_plan_many_matches_single_problem_runs_and_reports_unreachable():
             assert tuple(r.path[0]) == (s[0] + 0.5, s[1] + 0.5)
 
 
+@pytest.mark.slow
 def test_a_run_does_not_depend_on_its_batch_on_the_cpu():
     """Same seed, same result, whatever the batch size or the position in it: on the CPU the
     planners run at the fixed width ``CPU_DEVICE_BATCH`` by default (at the whole-shard width,

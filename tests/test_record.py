@@ -303,6 +303,7 @@ def test_replay_matches_the_kinematic_episode(kinematic_run):
     assert set(rep.terms) == {"heading", "clearance", "velocity", "sector", "attraction"}
 
 
+@pytest.mark.slow
 def test_replay_follows_the_orbit_guard():
     """With a guard low enough to switch the dynamic weighting off and on within the episode, the
     replay (which rebuilds the guard from the recorded angular velocities) still chooses the

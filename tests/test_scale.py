@@ -32,6 +32,7 @@ def run_py(code: str, tmp_path: Path) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_ghho_sharded_equals_single_device(tmp_path):
     out = run_py("""
         import dataclasses
@@ -71,6 +72,7 @@ def test_ghho_sharded_equals_single_device(tmp_path):
                    "4": True, "3": True}
 
 
+@pytest.mark.slow
 def test_ghho_dwa_sharded_equals_single_device(tmp_path):
     out = run_py("""
         from ghho_jax.fusion import navigate
