@@ -16,7 +16,9 @@ Phases, timed apart (``block_until_ready`` inside the library before every clock
   call compiles, the second (same shapes, same inputs) is timed.
 
 The episodes keep no traces (``fusion._run_dwa(traces=False)``): the per-episode flags and step
-counts only, so device memory is O(C) and nothing of size ``(C, max_steps)`` is copied back.
+counts only, so device memory is O(C) and nothing of size ``(C, max_steps)`` is copied back;
+at most ``--width`` episodes run at a time, and waiting ones take the places of ended ones
+(:func:`ghho_jax.dwa.episode.episodes_compacting`; the results do not depend on the width).
 ``--chunk C`` splits the episode batch into chunks of C scenarios (device memory: the traces are
 ``(C, max_steps)`` per field). Reports episodes/s and robot-control-steps/s (executed steps of
 still-running episodes) and writes ``--json``. The device kind is printed with every figure.
@@ -34,6 +36,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+#: ``--width`` default on the CPU. The 1000-scenario ghho-dwa suite of paper-50 (2-core CPU, 2
+#: forced devices) computes 1.43x its executed steps when all episodes start at once (ended ones
+#: idle until the batch narrows to the next power of two, every 512 steps) and 1.10x at 128 with
+#: 128-step segments (from its step counts); measured, 68.5 s -> 58.2 s (docs/benchmarks.md,
+#: session 12). A GPU needs the width: there all of a chunk start at once.
+CPU_WIDTH = 128
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -46,6 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=10_000)
     ap.add_argument("--global-config", default=None, help="JSON overrides of GHHO")
     ap.add_argument("--chunk", type=int, default=0, help="episode-batch chunk (0: all at once)")
+    ap.add_argument("--width", type=int, default=None,
+                    help="episodes running at a time (the others wait and take the places of ended "
+                         f"ones; 0: all of a chunk at once; default {CPU_WIDTH} on the CPU, 0 on "
+                         "other devices)")
     ap.add_argument("--max-steps", type=int, default=0, help="episode step limit (0: the default)")
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--no-optima", action="store_true")
@@ -76,6 +89,8 @@ def main(argv=None) -> int:
     from ghho_jax.versions import package_versions
 
     dev = jax.devices()[0]
+    if args.width is None:
+        args.width = CPU_WIDTH if dev.platform == "cpu" else 0
     kind = f"{dev.platform}:{getattr(dev, 'device_kind', '?')} x{len(jax.devices())}"
     out = {"args": vars(args), "device": kind, "versions": package_versions()}
     print(f"device {kind}; {args.n} episodes on {args.map} ({args.distinct or args.n} distinct random "
@@ -151,7 +166,8 @@ def main(argv=None) -> int:
             b = min(a + chunk, args.n)
             t_chunk = time.perf_counter()
             o = _run_dwa(config, worlds_of(a, b), starts[a:b], goals[a:b], subgoals[a:b],
-                         n_sub[a:b], max_steps, devices=args.devices, traces=False)
+                         n_sub[a:b], max_steps, devices=args.devices, traces=False,
+                         width=args.width or None)
             chunk_s.append(time.perf_counter() - t_chunk)   # _run_dwa returns host arrays
             if args.verbose:
                 print(f"  chunk {a}:{b} {time.perf_counter() - t_start:.1f} s", flush=True)

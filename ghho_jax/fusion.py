@@ -355,7 +355,7 @@ _FOLLOW_CACHE: dict[Any, Any] = {}
 def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int,
                    devices: int | None = None, device_batch: int | None = None):
     from ghho_jax.dwa.world import join_world, split_world, world_layout
-    from ghho_jax.planners.common import sharded_call
+    from ghho_jax.planners.common import episode_device_batch, sharded_call
 
     layout = world_layout(world)
     width = SUBGOAL_PAD * math.ceil(max(len(p) for p in paths_m) / SUBGOAL_PAD)
@@ -373,22 +373,23 @@ def _run_followers(config, world, paths_m: list[np.ndarray], max_steps: int,
     out, _, _ = sharded_call(("follow",) + key,
                              lambda r, w: fn(join_world(r, w, layout), r["pts"], r["n"]),
                              {"pts": pts, "n": n, **world_rows}, world_shared, devices=devices,
-                             device_batch=device_batch)
+                             device_batch=episode_device_batch(device_batch))
     return {k: np.array(v) for k, v in out.items()}
 
 
 # --------------------------------------------------------------------------- DWA episodes
 def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: int | None = None,
-             device_batch: int | None = None, traces: bool = True):
+             device_batch: int | None = None, traces: bool = True, width: int | None = None):
     """``dwa.run_episodes`` (same checks, same jitted episode function), sharded over devices by
     :func:`ghho_jax.planners.common.sharded_call` (a shared world is replicated, a stacked one
     sharded with the episodes; an ``"obstacles"``-layout batch replicates its map and shards its
     obstacles, :func:`ghho_jax.dwa.world.split_world`). ``traces=False``: the per-episode flags
     and steps only, computed by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace
-    buffers; ended episodes are dropped from the batch every 512 steps)."""
+    buffers; at most ``width`` episodes run at a time, ended ones leave the batch and waiting ones
+    take their places every 128 steps)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
     from ghho_jax.dwa.world import join_world, split_world, world_layout
-    from ghho_jax.planners.common import sharded_call
+    from ghho_jax.planners.common import episode_device_batch, sharded_call
 
     cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts, goals, subgoals, n_sub, max_steps,
                                                   batch=True)
@@ -396,11 +397,12 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
     if not traces:
         from ghho_jax.dwa.episode import episodes_compacting
 
-        def run(fn, rows, shared):
-            return sharded_call(("dwa-segment", cfg, ms, layout), fn, rows, shared, devices=devices,
-                                device_batch=device_batch)[0]
+        def run(fn, rows, shared, key):
+            return sharded_call(("dwa-segment", cfg, ms, layout) + key, fn, rows, shared,
+                                devices=devices, device_batch=episode_device_batch(device_batch))[0]
 
-        res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, layout, run=run)
+        res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, layout, run=run,
+                                  max_width=width)
         return {"reached": np.array(res.reached), "collision": np.array(res.collision),
                 "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
     fn = _episode_fn(cfg, ms, True, layout)
@@ -410,7 +412,7 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
         ("dwa", cfg, ms, layout),
         lambda r, w: fn(join_world(r, w, layout), r["start"], r["goal"], r["subgoals"], r["n"], r["t0"],
                         r["sensed"]),
-        rows, world_shared, devices=devices, device_batch=device_batch)
+        rows, world_shared, devices=devices, device_batch=episode_device_batch(device_batch))
     out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
     out.update(reached=np.array(res.reached), collision=np.array(res.collision),
                stuck=np.array(res.stuck), steps=np.array(res.steps))
@@ -484,7 +486,9 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     ``global_algo`` replaces the global planner (default ``hho`` for ``hho``, else ``ghho``): e.g.
     ``anyangle`` gives the fusion with the exact optimum as its global path, an upper bound on
     what a better global planner can buy. ``devices`` (default all) and ``device_batch`` shard the
-    kinematic episode batch (:func:`ghho_jax.planners.common.sharded_call`); the global planner
+    kinematic episode batch (:func:`ghho_jax.planners.common.sharded_call`; ``device_batch``
+    default :func:`ghho_jax.planners.common.episode_device_batch`: 16 on the CPU, so an episode
+    ends the same whatever its batch; 0: the whole shard at once); the global planner
     takes its own ``global_config={"devices": N}``. ``replan_options`` go to
     :func:`ghho_jax.replan.run_replanning` (``ghho-dwa-replan`` only: ``max_replans``,
     ``chunk_s``)."""

@@ -79,7 +79,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
     from ghho_jax.fusion import _pad_subgoals, global_plans, subgoals_from_path, world_for
     from ghho_jax.geometry import inflate_occupancy
     from ghho_jax.maps import GridMap
-    from ghho_jax.planners.common import sharded_call
+    from ghho_jax.planners.common import episode_device_batch, sharded_call
 
     if chunk_s <= 0 or not math.isfinite(chunk_s):
         raise InputError("chunk_s", chunk_s, "must be a positive number of seconds")
@@ -87,8 +87,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
     # fail before the first chunk, not inside it
     if devices is not None:
         devices = len(select_devices(devices))
-    if device_batch is not None:
-        device_batch = int(check_number("device_batch", device_batch, integer=True, minimum=1))
+    device_batch = episode_device_batch(device_batch)
     algo = global_algo or "ghho"
     b_n = len(scenarios)
     chunk = max(1, int(round(chunk_s / config.dt)))
@@ -138,7 +137,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
         (res, tr), _, _ = sharded_call(
             ("dwa-replan", config, chunk),
             lambda r, _: fn(r["world"], r["start"], r["goal"], r["subgoals"], r["n"], r["t0"], r["sensed"]),
-            rows, (), devices=devices, device_batch=device_batch)
+            rows, (), devices=devices, device_batch=episode_device_batch(device_batch))
         valid = np.asarray(tr.valid).astype(bool)
         for i, sc in enumerate(scenarios):
             if done[i]:

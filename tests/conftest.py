@@ -18,7 +18,11 @@ notebook kernels and the CLI subprocesses inherit it.
 """
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 from ghho_jax.compile_cache import OFF     # imports no JAX: the variables below are read at its import
@@ -41,3 +45,17 @@ if _opt.lower() not in ("", "default") and _OPT_FLAG not in os.environ.get("XLA_
 def without_test_xla_opt(flags: str) -> str:
     """``flags`` (an ``XLA_FLAGS`` value) without the optimisation level this file adds."""
     return " ".join(f for f in flags.split() if not f.startswith(_OPT_FLAG + "="))
+
+
+def run_json_script(code: str, *, prelude: str = "", env: dict | None = None,
+                    timeout: float = 600) -> dict:
+    """Run ``prelude + dedent(code)`` in a fresh Python process (the repository root as the working
+    directory and on ``PYTHONPATH``; ``env`` replaces the inherited environment) and return the
+    JSON object on the last line of its output. For what one process cannot show: forced device
+    counts, XLA flags read at start-up."""
+    root = Path(__file__).resolve().parents[1]
+    env = {**(os.environ if env is None else env), "PYTHONPATH": str(root)}
+    proc = subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code)],
+                          capture_output=True, text=True, cwd=root, env=env, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])

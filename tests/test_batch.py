@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import run_json_script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 PRELUDE = textwrap.dedent("""
@@ -27,12 +29,7 @@ PRELUDE = textwrap.dedent("""
 
 
 def run_py(code: str, tmp_path: Path) -> dict:
-    script = tmp_path / "script.py"
-    script.write_text(PRELUDE + textwrap.dedent(code))
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT, timeout=300,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_json_script(code, prelude=PRELUDE, timeout=300)
 
 
 def test_sharded_equals_single_device_with_padding(tmp_path):

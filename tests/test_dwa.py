@@ -6,6 +6,7 @@ each configuration compiles once for the whole module (``_episode_fn`` is cached
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +25,7 @@ from ghho_jax.maps.gridmap import GridMap
 H, W = 56, 60
 CY = H // 2
 STEPS = 400
+DATA = Path(__file__).parent / "data"
 
 
 def world_of(occ, **kw):
@@ -538,8 +540,9 @@ def test_subgoal_covered_by_a_sensed_box_is_skipped():
 
 @pytest.mark.slow
 def test_results_only_episodes_equal_traced_ones():
-    """fusion._run_dwa(traces=False) (the speed benchmark's mode: no (B, max_steps) buffers)
-    gives the same per-episode flags and step counts as the traced run, and the traced early-exit
+    """fusion._run_dwa(traces=False) (the speed benchmark's mode: no (B, max_steps) buffers), all
+    episodes at once or two at a time, gives the same per-episode flags and step counts as the
+    traced run, and the traced early-exit
     batch the same end (step count; position within float32 rounding of another fusion) as the
     single-episode scan."""
     from ghho_jax.fusion import _run_dwa
@@ -554,9 +557,12 @@ def test_results_only_episodes_equal_traced_ones():
     sub, n = np.zeros((3, 1, 2), np.float32), np.zeros(3, np.int32)
     a = _run_dwa(cfg, w, starts, goals, sub, n, 900)
     b = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False)
+    # two at a time: the third waits and starts, from its own first step, where one has ended
+    c = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False, width=2)
     assert "x" in a and "x" not in b
     for k in ("reached", "collision", "stuck", "steps"):
         np.testing.assert_array_equal(a[k], b[k])
+        np.testing.assert_array_equal(a[k], c[k])
     assert a["reached"].any()
     res, tr = run_episode(cfg, w, starts[0], goals[0], max_steps=900)
     last = int(res.steps) - 1
@@ -717,3 +723,43 @@ def test_regress_heads_for_the_skipped_subgoal_round_a_box():
                               jnp.asarray(4), goal, jnp.asarray(3))), [32.0, CY])
     with pytest.raises(InputError, match="subgoal_detour"):             # one or the other
         default_config("qbot2e", subgoal_regress=4, subgoal_detour=21)
+
+
+@pytest.mark.slow
+def test_an_episode_does_not_depend_on_its_batch():
+    """A long random paper-50 episode (ghho-dwa's key points of scenario 10975, 3 unknown boxes and
+    2 moving discs) run alone and in a batch of three: the same flags and step count, traced or
+    results-only. Before the episode runners kept every device's shard at least
+    ``EPISODE_MIN_WIDTH`` wide, a shard of one row compiled to other code and this episode ended
+    4 steps apart alone and in a batch (at this suite's XLA level and at the default one)."""
+    import json as _json
+
+    from ghho_jax.fusion import _run_dwa, dwa_config, obstacle_slots, world_for
+    from ghho_jax.dwa import stack_obstacles
+    from ghho_jax.dwa.world import world_row
+    from ghho_jax.maps import load_map
+    from ghho_jax.scenarios import random_scenario
+
+    case = _json.loads((DATA / "episode_width_case.json").read_text())
+    gm = load_map(case["map"])
+    eps = case["episodes"]
+    scs = [random_scenario(gm, e["scenario_seed"], n_unknown=case["n_unknown"],
+                           n_moving=case["n_moving"], profile=case["profile"]) for e in eps]
+    world = stack_obstacles([world_for(s, **obstacle_slots(scs)) for s in scs])
+    cfg = dwa_config(scs[0], "ghho-dwa")
+    starts = np.array([e["start"] for e in eps], np.float32)
+    goals = np.array([e["goal"] for e in eps], np.float32)
+    # the subgoals (the key points without the goal) padded as in the 1000-scenario suite this
+    # episode came from (its program's shapes)
+    sub = np.zeros((len(eps), case["subgoal_width"], 2), np.float32)
+    n = np.array([len(e["subgoals"]) for e in eps], np.int32)
+    for i, e in enumerate(eps):
+        sub[i, :n[i]] = e["subgoals"]
+    ms = case["max_steps"]
+    for traces in (True, False):
+        together = _run_dwa(cfg, world, starts, goals, sub, n, ms, traces=traces)
+        alone = _run_dwa(cfg, world_row(world, np.array([0])), starts[:1], goals[:1], sub[:1],
+                         n[:1], ms, traces=traces)
+        assert int(together["steps"][0]) > 3000           # long enough to drift apart
+        for k in ("reached", "collision", "stuck", "steps"):
+            assert alone[k][0] == together[k][0], (traces, k, alone[k][0], together[k][0])

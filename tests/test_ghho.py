@@ -3,8 +3,6 @@ import json
 import math
 import os
 import pathlib
-import subprocess
-import sys
 import textwrap
 
 import jax
@@ -17,11 +15,10 @@ from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.maps.gridmap import GridMap
 from ghho_jax.planners import ghho
 
-from conftest import without_test_xla_opt
+from conftest import run_json_script, without_test_xla_opt
 from test_hho import CFG, GOAL, MAP, START
 
 DATA = pathlib.Path(__file__).parent / "data"
-ROOT = DATA.parents[1]
 
 
 def hand_circle_tent(x, a=0.499, xt=0.1, xc=0.9):
@@ -192,11 +189,7 @@ def test_a_run_does_not_depend_on_its_batch_on_the_cpu():
             diff.append([s for s in seeds if s in base and got[s] != base[s]])
         print(json.dumps({"diff": diff, "xla_flags": os.environ.get("XLA_FLAGS", "")}))
     """)
-    env = {**os.environ, "XLA_FLAGS": without_test_xla_opt(os.environ.get("XLA_FLAGS", "")),
-           "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                          env=env, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = run_json_script(code, env={**os.environ, "XLA_FLAGS": without_test_xla_opt(
+        os.environ.get("XLA_FLAGS", ""))})
     assert "optimization_level" not in out["xla_flags"]
     assert out["diff"] == [[], [], []]

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import run_json_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,12 +25,7 @@ PRELUDE = textwrap.dedent("""
 
 
 def run_py(code: str, tmp_path: Path) -> dict:
-    script = tmp_path / "script.py"
-    script.write_text(PRELUDE + textwrap.dedent(code))
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT, timeout=600,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_json_script(code, prelude=PRELUDE, timeout=600)
 
 
 @pytest.mark.slow

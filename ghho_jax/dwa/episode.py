@@ -446,8 +446,10 @@ def episodes_early_exit(config: DWAConfig, world: World, start: Any, goal: Any, 
 @functools.lru_cache(maxsize=64)
 def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, layout: str) -> Any:
     """jit: advance a batch of :class:`EpisodeState` by at most ``seg_chunks`` chunks of
-    :data:`EXIT_CHUNK` steps, starting at chunk ``c0`` (a traced scalar: every episode of the
-    batch has run the same steps), stopping early when every episode has ended. No traces.
+    :data:`EXIT_CHUNK` steps, each episode from its own chunk ``c0`` (B,) on (episodes that
+    started later are at earlier steps), stopping early when every episode has ended or reached
+    the step limit. No traces. A step's index only decides whether it is past ``max_steps``
+    (:func:`step_fn`), so an episode computes the same whichever chunk its neighbours are at.
 
     Signature ``fn(world, state, goal, subgoals, n_subgoals, c0) -> state``."""
     chunk, n_total = _chunks(max_steps)
@@ -455,19 +457,17 @@ def _segment_fn(config: DWAConfig, max_steps: int, seg_chunks: int, layout: str)
     run_chunk = _chunk_runner(config, max_steps, chunk)
 
     def fn(world, state, goal, subgoals, n_subgoals, c0):
-        stop = jnp.minimum(c0 + seg_chunks, n_total)
-
         def body(carry):
-            i, st = carry
-            st, _ = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, None))(world, st, goal, subgoals,
-                                                                             n_subgoals, i)
-            return i + 1, st
+            j, st = carry
+            st, _ = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0, 0, 0, 0))(world, st, goal, subgoals,
+                                                                          n_subgoals, c0 + j)
+            return j + 1, st
 
         def cond(carry):
-            i, st = carry
-            return (i < stop) & jnp.any(~st.done)
+            j, st = carry
+            return (j < seg_chunks) & jnp.any(~st.done & (c0 + j < n_total))
 
-        return lax.while_loop(cond, body, (c0, state))[1]
+        return lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), state))[1]
 
     return jax.jit(fn)
 
@@ -479,46 +479,66 @@ def _initial_fn(config: DWAConfig, layout: str) -> Any:
 
 def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, subgoals: Any,
                         n_subgoals: Any, max_steps: int, t0: Any, sensed0: Any,
-                        layout: str, *, seg_chunks: int = 8,
+                        layout: str, *, seg_chunks: int = 2, max_width: int | None = None,
                         run: Any = None) -> EpisodeResult:
     """The results of :func:`episodes_early_exit` without traces, computed in segments of
-    ``seg_chunks * EXIT_CHUNK`` steps; between segments the episodes that have ended are dropped
-    from the batch (host side), so a few long episodes no longer keep the whole batch stepping.
-    The running ones are padded (by repeating one) to a power of two, so there are at most
-    ~log2(B) compiled widths. The state, step function and step indices are those of
-    :func:`episodes_early_exit`, so the results are the same.
+    ``seg_chunks * EXIT_CHUNK`` steps on at most ``max_width`` episodes at a time (a power of two;
+    default: all of them). Between segments (host side) the episodes that have ended leave the
+    batch and waiting ones take their places, each from its own first step; once none waits, the
+    running ones are padded (by repeating one) to a power of two, so there are at most
+    ~log2(max_width) compiled widths. So the batch computes little more than the executed steps:
+    a few long episodes no longer keep a wide batch stepping, and an ended one idles for less
+    than a segment. The state, step function and step indices are those of
+    :func:`episodes_early_exit`, so the results are the same (tests/test_dwa.py) when every
+    episode is computed at one fixed width, as :func:`ghho_jax.fusion._run_dwa`'s runner does on
+    the CPU (``planners.common.EPISODE_CPU_DEVICE_BATCH``: otherwise last bits, and now and then
+    an episode's end, follow the batch width).
 
-    ``run(fn, rows, shared)`` executes ``fn(rows, shared)`` on a batch of rows (default: on the
-    default device; :func:`ghho_jax.fusion._run_dwa` passes a sharded runner). The world's
+    ``run(fn, rows, shared, key)`` executes ``fn(rows, shared)`` on a batch of rows (default: on
+    the default device; :func:`ghho_jax.fusion._run_dwa` passes a sharded runner, which caches
+    the compiled ``fn`` under its own key plus ``key``, the segment length). The world's
     per-episode part travels with the rows and its shared part once
     (:func:`ghho_jax.dwa.world.split_world`). Host-side NumPy results (an :class:`EpisodeResult`
     of arrays)."""
     if run is None:
-        def run(fn, rows, shared):
+        def run(fn, rows, shared, key):
             return jax.tree_util.tree_map(np.asarray, fn(rows, shared))
+    seg_chunks = int(check_number("seg_chunks", seg_chunks, integer=True, minimum=1))
     state = jax.tree_util.tree_map(np.array, _initial_fn(config, layout)(
         world, start, goal, subgoals, n_subgoals, t0, sensed0))
-    seg = _segment_fn(config, max_steps, int(seg_chunks), layout)
+    b = len(state.done)
+    if max_width is None:
+        max_width = b
+    max_width = int(check_number("max_width", max_width, integer=True, minimum=1))
+    max_width = 1 << int(math.ceil(math.log2(max_width)))
+    seg = _segment_fn(config, max_steps, seg_chunks, layout)
     _, n_total = _chunks(max_steps)
     goal, subgoals, n_subgoals = np.asarray(goal), np.asarray(subgoals), np.asarray(n_subgoals)
     world_rows, world_shared = split_world(world, layout)
     world_rows = jax.tree_util.tree_map(np.asarray, world_rows)
-    active = np.nonzero(~state.done)[0]
-    c0 = 0
-    while len(active) and c0 < n_total:
-        width = 1 << int(math.ceil(math.log2(len(active))))
-        idx = np.concatenate([active, np.full(width - len(active), active[-1])])
+    c_next = np.zeros(b, np.int32)                       # next chunk of every episode
+    waiting = np.nonzero(~state.done)[0]                 # in order; episodes over at the start stay out
+    running = waiting[:0]
+    while True:
+        take = max_width - len(running)
+        running, waiting = np.concatenate([running, waiting[:take]]), waiting[take:]
+        if not len(running):
+            break
+        width = max_width if len(waiting) else 1 << int(math.ceil(math.log2(len(running))))
+        idx = np.concatenate([running, np.full(width - len(running), running[-1])])
         rows = {"state": jax.tree_util.tree_map(lambda a: a[idx], state), "goal": goal[idx],
-                "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": np.full(width, c0, np.int32),
+                "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": c_next[idx],
                 **jax.tree_util.tree_map(lambda a: a[idx], world_rows)}
         new = run(lambda r, w: seg(join_world(r, w, layout), r["state"], r["goal"], r["subgoals"],
-                                   r["n"], r["c0"][0]),
-                  rows, world_shared)
-        n_act = len(active)
+                                   r["n"], r["c0"]),
+                  rows, world_shared, ("seg_chunks", seg_chunks))
+        n_run = len(running)
         state = jax.tree_util.tree_map(
-            lambda a, v: _scatter(a, active, np.asarray(v)[:n_act]), state, new)
-        c0 += int(seg_chunks)
-        active = active[~state.done[active]]
+            lambda a, v: _scatter(a, running, np.asarray(v)[:n_run]), state, new)
+        # an episode still running after the segment ran all of it (the segment stops early
+        # only when every episode has ended or reached the limit)
+        c_next[running] = np.minimum(c_next[running] + seg_chunks, n_total)
+        running = running[~state.done[running] & (c_next[running] < n_total)]
     return finish(state, np.asarray(t0, np.float32))
 
 

@@ -51,6 +51,23 @@ HOST_FIELDS = ("shortcut", "encoding", "round_rows", "waypoints", "box", "column
 #: of 6 plans of a 6-scenario batch differed from the same scenarios' plans in a 12-batch).
 CPU_DEVICE_BATCH = 4
 
+#: Default ``device_batch`` of the DWA episode batches on the CPU (:func:`episode_device_batch`).
+#: Without a fixed width an episode's last bits, and so sometimes its end, depended on the batch:
+#: a 3,330-step paper-50 episode ended 4 steps apart alone and in a batch, and between episode
+#: runner widths of 128 and 1024 (docs/scaling.md, session 12). At 16 it ended the same in every
+#: batch tried, and the 1000-scenario suite ran as fast (60.2 s against 58.2 s unfixed).
+EPISODE_CPU_DEVICE_BATCH = 16
+
+
+def episode_device_batch(device_batch: int | None = None) -> int | None:
+    """The ``device_batch`` of a DWA episode batch: not given (None) -> :data:`EPISODE_CPU_DEVICE_BATCH`
+    on the CPU, None (the whole shard) elsewhere; 0 -> the whole shard; W -> W."""
+    import jax
+
+    if device_batch is None:
+        return EPISODE_CPU_DEVICE_BATCH if jax.default_backend() == "cpu" else None
+    return int(check_number("device_batch", device_batch, integer=True, minimum=0)) or None
+
 
 def default_device_batch() -> int | None:
     """``device_batch`` when none is given: :data:`CPU_DEVICE_BATCH` on the CPU, else None (the
