@@ -487,7 +487,7 @@ def navigate_batch(scenarios: Sequence[Scenario], planner: str, seeds: Sequence[
     ``anyangle`` gives the fusion with the exact optimum as its global path, an upper bound on
     what a better global planner can buy. ``devices`` (default all) and ``device_batch`` shard the
     kinematic episode batch (:func:`ghho_jax.planners.common.sharded_call`; ``device_batch``
-    default :func:`ghho_jax.planners.common.episode_device_batch`: 16 on the CPU, so an episode
+    default :func:`ghho_jax.planners.common.episode_device_batch`: 8 on the CPU, so an episode
     ends the same whatever its batch; 0: the whole shard at once); the global planner
     takes its own ``global_config={"devices": N}``. ``replan_options`` go to
     :func:`ghho_jax.replan.run_replanning` (``ghho-dwa-replan`` only: ``max_replans``,

@@ -147,7 +147,8 @@ def test_bad_devices():
             get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0], config={"device_batch": bad})
     from ghho_jax.replan import run_replanning
 
-    for kw in ({"devices": 0}, {"devices": 10_000}, {"device_batch": 0}):
+    # device_batch 0 is the whole shard (planners.common.episode_device_batch), as for the planners
+    for kw in ({"devices": 0}, {"devices": 10_000}, {"device_batch": -1}, {"device_batch": 2.5}):
         with pytest.raises(InputError, match=next(iter(kw))):   # before any chunk runs
             run_replanning([], None, np.zeros((0, 5)), np.zeros((0, 2)), [], 10, seeds=[],
                            global_config=None, **kw)

@@ -54,9 +54,12 @@ CPU_DEVICE_BATCH = 4
 #: Default ``device_batch`` of the DWA episode batches on the CPU (:func:`episode_device_batch`).
 #: Without a fixed width an episode's last bits, and so sometimes its end, depended on the batch:
 #: a 3,330-step paper-50 episode ended 4 steps apart alone and in a batch, and between episode
-#: runner widths of 128 and 1024 (docs/scaling.md, session 12). At 16 it ended the same in every
-#: batch tried, and the 1000-scenario suite ran as fast (60.2 s against 58.2 s unfixed).
-EPISODE_CPU_DEVICE_BATCH = 16
+#: runner widths of 128 and 1024 (docs/scaling.md, session 12). At 4, 8 and 16 it ended the same
+#: in every batch tried, and all 1000 episodes of that suite gave the same steps at the three
+#: widths. Measured (2-core CPU): the 1000-episode suite 78.6 / 61.9 / 60.2 s at 4 / 8 / 16
+#: (58.2 s unfixed), that one episode alone 1.08 / 2.07 / 5.97 s (1.53 s unfixed): 8 is cheap at
+#: both ends.
+EPISODE_CPU_DEVICE_BATCH = 8
 
 
 def episode_device_batch(device_batch: int | None = None) -> int | None:
