@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 #: ``--width`` default on the CPU. The 1000-scenario ghho-dwa suite of paper-50 (2-core CPU, 2
 #: forced devices) computes 1.43x its executed steps when all episodes start at once (ended ones
 #: idle until the batch narrows to the next power of two, every 512 steps) and 1.10x at 128 with
-#: 128-step segments (from its step counts); measured, 68.5 s -> 58.2 s (docs/benchmarks.md,
+#: 128-step segments (from its step counts); measured, 75.4 s -> 49.6 s (docs/benchmarks.md,
 #: session 12). A GPU needs the width: there all of a chunk start at once.
 CPU_WIDTH = 128
 

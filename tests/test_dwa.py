@@ -729,9 +729,9 @@ def test_regress_heads_for_the_skipped_subgoal_round_a_box():
 def test_an_episode_does_not_depend_on_its_batch():
     """A long random paper-50 episode (ghho-dwa's key points of scenario 10975, 3 unknown boxes and
     2 moving discs) run alone and in a batch of three: the same flags and step count, traced or
-    results-only. Before the episode runners kept every device's shard at least
-    ``EPISODE_MIN_WIDTH`` wide, a shard of one row compiled to other code and this episode ended
-    4 steps apart alone and in a batch (at this suite's XLA level and at the default one)."""
+    results-only. Before the episode runners computed every episode at a fixed width on the CPU
+    (``planners.common.EPISODE_CPU_DEVICE_BATCH``), this episode ended 4 steps apart alone and in
+    a batch (at this suite's XLA level and at the default one; docs/scaling.md)."""
     import json as _json
 
     from ghho_jax.fusion import _run_dwa, dwa_config, obstacle_slots, world_for

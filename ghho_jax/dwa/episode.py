@@ -510,7 +510,7 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
     if max_width is None:
         max_width = b
     max_width = int(check_number("max_width", max_width, integer=True, minimum=1))
-    max_width = 1 << int(math.ceil(math.log2(max_width)))
+    max_width = _power_of_two_at_least(max_width)
     seg = _segment_fn(config, max_steps, seg_chunks, layout)
     _, n_total = _chunks(max_steps)
     goal, subgoals, n_subgoals = np.asarray(goal), np.asarray(subgoals), np.asarray(n_subgoals)
@@ -524,7 +524,7 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
         running, waiting = np.concatenate([running, waiting[:take]]), waiting[take:]
         if not len(running):
             break
-        width = max_width if len(waiting) else 1 << int(math.ceil(math.log2(len(running))))
+        width = max_width if len(waiting) else _power_of_two_at_least(len(running))
         idx = np.concatenate([running, np.full(width - len(running), running[-1])])
         rows = {"state": jax.tree_util.tree_map(lambda a: a[idx], state), "goal": goal[idx],
                 "subgoals": subgoals[idx], "n": n_subgoals[idx], "c0": c_next[idx],
@@ -540,6 +540,10 @@ def episodes_compacting(config: DWAConfig, world: World, start: Any, goal: Any, 
         c_next[running] = np.minimum(c_next[running] + seg_chunks, n_total)
         running = running[~state.done[running] & (c_next[running] < n_total)]
     return finish(state, np.asarray(t0, np.float32))
+
+
+def _power_of_two_at_least(n: int) -> int:
+    return 1 << int(math.ceil(math.log2(n)))
 
 
 def _scatter(a: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
