@@ -35,7 +35,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from ghho_jax.errors import InputError, check_number
-from ghho_jax.geometry import polyline_free
+from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.metrics import count_turns, path_length
 from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import PlanResult
@@ -165,18 +165,36 @@ def check_seeds(seeds: Any) -> list[int]:
 
 
 _PROBLEMS: dict[Any, Any] = {}
+_PROBLEM_BYTES = [0]
+_INDEXES: dict[Any, Any] = {}
+#: Bytes of built problems kept (beyond their maps' shared index tables): a suite of 1000 random
+#: start/goal pairs is planned again for every planner and seed set. A waypoint problem on a
+#: 50 x 50 map is ~1 KB; a column problem carries its segment and chain tables (~0.6 MB there).
+PROBLEM_CACHE_BYTES = 256 << 20
 
 
 def problem_for(grid_map, start, goal, params):
-    key = (hash(grid_map), grid_map.shape, tuple(start), tuple(goal), params.encoding,
-           params.round_rows, params.waypoints, params.box, params.column_relative)
+    """``(spec, problem (float64 host arrays), the same in the planners' dtypes (host arrays),
+    info)`` of one start/goal pair, memoised."""
+    map_key = (hash(grid_map), grid_map.shape)
+    key = map_key + (tuple(start), tuple(goal), params.encoding, params.round_rows,
+                     params.waypoints, params.box, params.column_relative)
     if key not in _PROBLEMS:
-        if len(_PROBLEMS) > 64:
+        if _PROBLEM_BYTES[0] >= PROBLEM_CACHE_BYTES:
             _PROBLEMS.clear()
+            _PROBLEM_BYTES[0] = 0
+        if map_key not in _INDEXES:
+            if len(_INDEXES) >= 16:
+                _INDEXES.clear()
+            _INDEXES[map_key] = GridIndex.build(grid_map.occupancy)
         spec, prob_np, info = enc.build(grid_map, start, goal, encoding=params.encoding,
                                         round_rows=params.round_rows, waypoints=params.waypoints,
-                                        box=params.box, column_relative=params.column_relative)
-        _PROBLEMS[key] = (spec, prob_np, enc.to_jax(prob_np), info)
+                                        box=params.box, column_relative=params.column_relative,
+                                        index=_INDEXES[map_key])
+        prob_dev = enc.device_dtypes(prob_np)
+        _PROBLEMS[key] = (spec, prob_np, prob_dev, info)
+        _PROBLEM_BYTES[0] += sum(np.asarray(a).nbytes for p in (prob_np, prob_dev)
+                                 for a in p[1:])
     return _PROBLEMS[key]
 
 

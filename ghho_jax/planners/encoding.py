@@ -238,15 +238,17 @@ def _resample(route: np.ndarray, count: int) -> np.ndarray:
 
 
 def build(grid_map, start, goal, *, encoding: str = "auto", round_rows: bool = True,
-          waypoints: int | None = None, box: float | None = None, column_relative: bool = False):
-    """Build ``(spec, problem_numpy, info)`` for a map and start/goal cells (validated ints)."""
+          waypoints: int | None = None, box: float | None = None, column_relative: bool = False,
+          index: GridIndex | None = None):
+    """Build ``(spec, problem_numpy, info)`` for a map and start/goal cells (validated ints).
+    ``index``: the map's :class:`GridIndex` when the caller has it (problems of one map share it)."""
     if encoding not in ENCODINGS:
         raise InputError("encoding", encoding, f"must be one of {ENCODINGS}")
     occ = grid_map.occupancy
     h, w = occ.shape
     start = tuple(int(v) for v in start)
     goal = tuple(int(v) for v in goal)
-    index = GridIndex.build(occ)
+    index = GridIndex.build(occ) if index is None else index
     info: dict[str, Any] = {}
     column_ok = (w >= 3 and {start[0], goal[0]} == {0, w - 1} and start[0] != goal[0])
     if encoding == "column" and not column_ok:
@@ -318,13 +320,22 @@ def build(grid_map, start, goal, *, encoding: str = "auto", round_rows: bool = T
     return spec, prob, info
 
 
-def to_jax(prob: Problem) -> Problem:
-    import jax.numpy as jnp
+def device_dtypes(prob: Problem) -> Problem:
+    """``prob`` as host (NumPy) arrays of the dtypes the jitted planners take (float32 geometry,
+    bool table, int16 chain tables, the index's int32 tables): what batched calls stack and
+    shard, with no JAX array made per problem (``to_jax`` of 1000 problems cost ~2.5 s)."""
+    f32 = np.float32
+    index = prob.index._replace(size=np.asarray(prob.index.size, f32))
+    return Problem(index, *(np.asarray(a, f32) for a in prob[1:6]), np.asarray(prob.table, bool),
+                   np.asarray(prob.size, f32), np.asarray(prob.penalty, f32),
+                   np.asarray(prob.chain_lo), np.asarray(prob.chain_hi))
 
-    return Problem(prob.index.to_jax(), *(jnp.asarray(a, jnp.float32) for a in prob[1:6]),
-                   jnp.asarray(prob.table, bool), jnp.asarray(prob.size, jnp.float32),
-                   jnp.asarray(prob.penalty, jnp.float32),
-                   jnp.asarray(prob.chain_lo), jnp.asarray(prob.chain_hi))
+
+def to_jax(prob: Problem) -> Problem:
+    """:func:`device_dtypes` as JAX arrays."""
+    import jax
+
+    return jax.tree.map(jax.numpy.asarray, device_dtypes(prob))
 
 
 # --------------------------------------------------------------------------- decoding + fitness
