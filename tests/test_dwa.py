@@ -579,8 +579,8 @@ def test_moving_margin_keeps_rollouts_farther_from_a_disc():
     goal = jnp.array([20.0, CY], jnp.float32)
     sensed = jnp.zeros((w.max_unknown,), bool)
     gap = {}
-    assert default_config("qbot2e").moving_margin == 0.2                # in NAV_FIXES
-    assert default_config("qbot2e").moving_margin_rate == 0.1
+    assert default_config("qbot2e").moving_margin == 0.3                # in NAV_FIXES
+    assert default_config("qbot2e").moving_margin_rate == 0.2
     for label, over in (("none", {"moving_margin": 0.0, "moving_margin_rate": 0.0}),
                         ("margin", {"moving_margin": 0.5, "moving_margin_rate": 0.0}),
                         ("rate", {"moving_margin": 0.0, "moving_margin_rate": 0.2})):

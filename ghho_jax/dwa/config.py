@@ -161,7 +161,8 @@ of the route; the way round runs through another corridor, out of any local plan
   mechanism, not its significance, is established); seven of the gained scenarios are gained at
   every threshold tried. The episodes, the physics controllers and the replay
   (:mod:`ghho_jax.replay`) update it the same way.
-* ``moving_margin`` = 0.2 m (session 6) and ``moving_margin_rate`` = 0.1 m/s (session 8):
+* ``moving_margin`` = 0.3 m and ``moving_margin_rate`` = 0.2 m/s (session 13; 0.2 m from session
+  6 and 0.1 m/s from session 8 before):
   in the rollouts a sensed moving obstacle's footprint grows by ``moving_margin + rate * t``
   (m; ``t`` the prediction time). The constant-velocity prediction is wrong where a disc turns
   back at the end of its sweep, and the at-fault collisions of the dynamic suite were discs coming
@@ -177,6 +178,16 @@ of the route; the way round runs through another corridor, out of any local plan
   20000-20399 324 / 14 -> **329 / 10** (9 / 5); together 17 / 6, sign test p ~ 0.035. On the
   episodes both reached, +1.3 and +1.5 s and +0.8 and +0.6 m. ``dwa`` on the same scenarios:
   225 / 8 and 249 / 14.
+  Session 13, on three 1000-scenario dynamic suites (3 unknown boxes and 2 discs each; GHHO
+  20 x 40, QBot 2e; results-only episodes on the same plans), reached / at-fault collisions,
+  (0.2, 0.1) -> **(0.3, 0.2)**: paper-50 seeds 10000-10999 867 / 33 -> 882 / 7, paper-50 seeds
+  11000-11999 886 / 23 -> 868 / 13, random-32-32-10 seeds 20000-20999 806 / 31 -> 839 / 5;
+  together 2559 / 87 -> 2589 / 25 (stuck 351 -> 383). Tried on the first suite: (0.3, 0.1)
+  860 / 22, (0.2, 0.2) 871 / 19, (0.3, 0.3) 866 / 13, (0.4, 0.3) 870 / 10. ``dwa`` on the
+  second and third suites: 596 / 20 and 617 / 30. Not kept: a braking test against the moving
+  obstacles (a sample admissible only if, after one step and braking at full deceleration, every
+  pose the robot moves through clears the predicted discs): 862 / 37 alone, 870 / 13 on top of
+  (0.3, 0.2), i.e. worse both times. The margins do not apply to the static suite.
 * ``turn_speed_limit``: samples with ``v > w_max d / (2 sin|e|)`` (``d``, ``e``: distance and
   heading error to the target; ``sin`` taken as 1 beyond 90 deg) are inadmissible, except the
   window's slowest speed: the robot can reach a target inside its turning circle (paper profile:
@@ -394,7 +405,7 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
 NAV_FIXES = dict(subgoal_switch="visible", turn_speed_limit=True, trap_full_fan=True,
                  trap_ignore_border=True, subgoal_merge=2.0, admissible_omega=False,
                  subgoal_clearance=0.45, subgoal_spacing=1.0, trap_target_ahead=True,
-                 subgoal_skip_stalled=8.0, moving_margin=0.2, moving_margin_rate=0.1,
+                 subgoal_skip_stalled=8.0, moving_margin=0.3, moving_margin_rate=0.2,
                  orbit_guard=1.0)
 _TRADITIONAL = dict(use_sector=False, use_dynamic_weighting=False, use_attraction=False)
 _FIELDS = {f.name for f in dataclasses.fields(DWAConfig)}
