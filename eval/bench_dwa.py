@@ -163,6 +163,25 @@ class NumpyDWA:
 
 
 # --------------------------------------------------------------------------- timing helpers
+def batch_inputs(world, goal, b, rng):
+    """Host rows of a ``b``-robot batch step: random states in the bench world, one goal, t = 0,
+    nothing sensed."""
+    st = np.c_[rng.uniform(3, 47, (b, 2)), rng.uniform(-3, 3, b), rng.uniform(0, 1.5, b),
+               rng.uniform(-0.3, 0.3, b)].astype(np.float32)
+    return (st, np.tile(np.asarray(goal, np.float32), (b, 1)), np.zeros((b,), np.float32),
+            np.zeros((b, world.max_unknown), bool))
+
+
+def sharded_block(cfg):
+    """The batch step as a ``sharded_call`` block: rows of :func:`batch_inputs`, the world shared."""
+    from ghho_jax.dwa.planner import _dwa_step
+
+    def block(r, w):
+        return jax.vmap(lambda a, g_, t_, s_: _dwa_step(cfg, w, a, g_, t_, s_)[:2])(*r)
+
+    return block
+
+
 def time_fn(fn, repeats):
     best = []
     for _ in range(repeats):
@@ -218,11 +237,8 @@ def main():
             [(args.big_batch, "improved")] if args.big_batch else []):
         cfg = default_config(variant=variant)
         f = batched_step(cfg)
-        st = jnp.asarray(np.c_[rng.uniform(3, 47, (b, 2)), rng.uniform(-3, 3, b),
-                               rng.uniform(0, 1.5, b), rng.uniform(-0.3, 0.3, b)], jnp.float32)
-        gs = jnp.tile(goal, (b, 1))
-        ts = jnp.zeros((b,), jnp.float32)
-        ss = jnp.zeros((b, world.max_unknown), bool)
+        rows = batch_inputs(world, goal, b, rng)
+        st, gs, ts, ss = (jnp.asarray(a) for a in rows)
         t0 = time.perf_counter()
         jax.block_until_ready(f(world, st, gs, ts, ss))
         comp = time.perf_counter() - t0
@@ -232,14 +248,9 @@ def main():
         if len(jax.devices()) > 1:
             # the same batch sharded over every device (on a CPU: one XLA host device per core,
             # XLA_FLAGS=--xla_force_host_platform_device_count=N; one device runs one thread)
-            from ghho_jax.dwa.planner import _dwa_step
             from ghho_jax.planners.common import sharded_call
 
-            rows = (np.asarray(st), np.asarray(gs), np.asarray(ts), np.asarray(ss))
-
-            def block(r, w, cfg=cfg):
-                return jax.vmap(lambda a, g_, t_, s_: _dwa_step(cfg, w, a, g_, t_, s_)[:2])(*r)
-
+            block = sharded_block(cfg)
             _, comp, _ = sharded_call(("bench_dwa", cfg), block, rows, world)
             runs = [sharded_call(("bench_dwa", cfg), block, rows, world)[2]
                     for _ in range(max(3, args.repeats // 2))]

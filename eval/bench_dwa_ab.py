@@ -33,9 +33,8 @@ def main(argv=None) -> int:
 
     import jax
 
-    from bench_dwa import bench_world
+    from bench_dwa import batch_inputs, bench_world, sharded_block
     from ghho_jax.dwa import default_config
-    from ghho_jax.dwa.planner import _dwa_step
     from ghho_jax.errors import InputError
     from ghho_jax.planners.common import sharded_call
 
@@ -50,18 +49,11 @@ def main(argv=None) -> int:
         overrides.append(over)
     world = bench_world()
     b = args.batch
-    rng = np.random.default_rng(0)
-    states = np.c_[rng.uniform(3, 47, (b, 2)), rng.uniform(-3, 3, b), rng.uniform(0, 1.5, b),
-                   rng.uniform(-0.3, 0.3, b)].astype(np.float32)
-    rows = (states, np.tile(np.array([45.0, 45.0], np.float32), (b, 1)), np.zeros((b,), np.float32),
-            np.zeros((b, world.max_unknown), bool))
+    rows = batch_inputs(world, [45.0, 45.0], b, np.random.default_rng(0))
     runs = []
     for i, over in enumerate(overrides):
         cfg = default_config(**over)
-
-        def block(r, w, cfg=cfg):
-            return jax.vmap(lambda a, g, t, s: _dwa_step(cfg, w, a, g, t, s)[:2])(*r)
-
+        block = sharded_block(cfg)
         out, compile_s, _ = sharded_call(("bench_dwa_ab", i, cfg), block, rows, world)
         runs.append((over, cfg, block, np.stack([np.asarray(o) for o in out], -1)))
         print(f"compiled {json.dumps(over)} in {compile_s:.1f} s", flush=True)

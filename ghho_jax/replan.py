@@ -87,7 +87,8 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
     # fail before the first chunk, not inside it
     if devices is not None:
         devices = len(select_devices(devices))
-    device_batch = episode_device_batch(device_batch)
+    # resolved once: a second pass would read 0's None (whole shard) as "not given"
+    group = episode_device_batch(device_batch)
     algo = global_algo or "ghho"
     b_n = len(scenarios)
     chunk = max(1, int(round(chunk_s / config.dt)))
@@ -137,7 +138,7 @@ def run_replanning(scenarios: Sequence[Any], config: Any, starts: np.ndarray, go
         (res, tr), _, _ = sharded_call(
             ("dwa-replan", config, chunk),
             lambda r, _: fn(r["world"], r["start"], r["goal"], r["subgoals"], r["n"], r["t0"], r["sensed"]),
-            rows, (), devices=devices, device_batch=episode_device_batch(device_batch))
+            rows, (), devices=devices, device_batch=group)
         valid = np.asarray(tr.valid).astype(bool)
         for i, sc in enumerate(scenarios):
             if done[i]:

@@ -301,7 +301,7 @@ def run_batch(name: str, run_fn: Callable, params, grid_map, start, goal, seeds)
     import jax
 
     seeds = check_seeds(seeds)
-    spec, prob_np, prob_j, info = problem_for(grid_map, start, goal, params)
+    spec, prob_np, prob_dev, info = problem_for(grid_map, start, goal, params)
     if spec.dim < 1:
         raise InputError("D", spec.dim, "search dimension must be >= 1")
     static = dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
@@ -311,7 +311,7 @@ def run_batch(name: str, run_fn: Callable, params, grid_map, start, goal, seeds)
         return jax.vmap(lambda k: run_fn(static, spec, prob, k))(keys)
 
     out, compile_s, run_s = sharded_call((name, static, spec), block, np.asarray(seeds, np.uint32),
-                                         jax.tree.map(np.asarray, prob_j), **params_devices(params))
+                                         jax.tree.map(np.asarray, prob_dev), **params_devices(params))
     out = RunOutput(*(np.asarray(a) for a in out))
     return out, spec, prob_np, info, compile_s, run_s
 
@@ -433,9 +433,9 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
     corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
     n_devices = _n_devices(params)
     for (spec, _), idx in groups.items():
-        probs_j = [built[i][2] for i in idx]
-        per = {f: np.stack([np.asarray(getattr(p, f)) for p in probs_j]) for f in PER_PROBLEM}
-        first = probs_j[0]
+        probs_dev = [built[i][2] for i in idx]
+        per = {f: np.stack([np.asarray(getattr(p, f)) for p in probs_dev]) for f in PER_PROBLEM}
+        first = probs_dev[0]
         shared = (jax.tree.map(np.asarray, first.index), np.asarray(first.table))
 
         def block(rows, common_args, spec=spec):
