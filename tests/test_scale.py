@@ -241,3 +241,28 @@ def test_eval_scripts_pass_devices_to_the_planners(capsys):
     assert kw(ghho, 3) == ({"devices": 3}, {"devices": 3})
     assert kw({"planner": "ghho-dwa", "global_algo": "anyangle"}, 3) == ({"devices": 3}, {})
     assert kw({"planner": "dwa", "global_algo": None}, 3) == ({"devices": 3}, {})
+
+
+# --------------------------------------------------------------------------- bench_navigation --state-dir
+def test_bench_navigation_resumes_from_its_state_dir(tmp_path, capsys):
+    """A run cut by ``--deadline`` goes on from ``--state-dir`` and ends with the results of an
+    uncut run; a state directory of other arguments is refused."""
+    main = _load_script("bench_navigation.py")["main"]
+    base = ["--planner", "dwa", "--n", "6", "--chunk", "2", "--max-steps", "25", "--no-optima",
+            "--single-pass", "--seed", "500"]
+    whole, cut, state = tmp_path / "whole.json", tmp_path / "cut.json", tmp_path / "state"
+    assert main(base + ["--json", str(whole)]) == 0
+    # a deadline already passed: the process stops before its first chunk, its JSON says so
+    assert main(base + ["--state-dir", str(state), "--deadline", "1e-3", "--json", str(cut)]) == 3
+    assert json.loads(cut.read_text())["incomplete"]["chunks_done"] == 0
+    assert "[resume] 0/3 chunks done" in capsys.readouterr().out
+    assert main(base + ["--state-dir", str(state), "--json", str(cut)]) == 0
+    assert len(list(state.glob("chunk_*.pkl"))) == 3
+    # a third process finds every chunk done and runs none
+    assert main(base + ["--state-dir", str(state), "--json", str(cut)]) == 0
+    a, b = json.loads(whole.read_text())["episodes"], json.loads(cut.read_text())["episodes"]
+    assert a["steps_each"] == b["steps_each"] and a["executed_steps"] == b["executed_steps"] > 0
+    for k in ("reached", "collision", "stuck"):
+        assert a[k] == b[k]
+    with pytest.raises(SystemExit, match="max_steps"):
+        main(base[:-2] + ["--seed", "500", "--max-steps", "30", "--state-dir", str(state)])
