@@ -386,7 +386,8 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
     obstacles, :func:`ghho_jax.dwa.world.split_world`). ``traces=False``: the per-episode flags
     and steps only, computed by :func:`ghho_jax.dwa.episode.episodes_compacting` (no trace
     buffers; at most ``width`` episodes run at a time, ended ones leave the batch and waiting ones
-    take their places every 128 steps)."""
+    take their places every 128 steps), with the path length and the time to the goal of each
+    (:func:`_result_arrays`)."""
     from ghho_jax.dwa.episode import _episode_fn, _prepare
     from ghho_jax.dwa.world import join_world, split_world, world_layout
     from ghho_jax.planners.common import episode_device_batch, sharded_call
@@ -403,8 +404,7 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
 
         res = episodes_compacting(cfg, wd, st, g, sg, n, ms, t0, sen, layout, run=run,
                                   max_width=width)
-        return {"reached": np.array(res.reached), "collision": np.array(res.collision),
-                "stuck": np.array(res.stuck), "steps": np.array(res.steps)}
+        return _result_arrays(res)
     fn = _episode_fn(cfg, ms, True, layout)
     world_rows, world_shared = split_world(wd, layout)
     rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen, **world_rows}
@@ -414,9 +414,17 @@ def _run_dwa(config, world, starts, goals, subgoals, n_sub, max_steps, devices: 
                         r["sensed"]),
         rows, world_shared, devices=devices, device_batch=episode_device_batch(device_batch))
     out = {f: np.array(getattr(tr, f)) for f in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
-    out.update(reached=np.array(res.reached), collision=np.array(res.collision),
-               stuck=np.array(res.stuck), steps=np.array(res.steps))
+    out.update(_result_arrays(res))
     return out
+
+
+def _result_arrays(res) -> dict[str, np.ndarray]:
+    """The per-episode results both forms of :func:`_run_dwa` return: the flags, the executed
+    steps, the path length (m) and the time to the goal (s from the episode's start; NaN when
+    not reached)."""
+    return {"reached": np.array(res.reached), "collision": np.array(res.collision),
+            "stuck": np.array(res.stuck), "steps": np.array(res.steps),
+            "path_length": np.array(res.path_length), "time_to_goal": np.array(res.time_to_goal)}
 
 
 def _episode_rows(scenarios, config, seeds, out, plans, reasons) -> list[dict[str, Any]]:

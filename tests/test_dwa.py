@@ -560,10 +560,17 @@ def test_results_only_episodes_equal_traced_ones():
     # two at a time: the third waits and starts, from its own first step, where one has ended
     c = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False, width=2)
     assert "x" in a and "x" not in b
-    for k in ("reached", "collision", "stuck", "steps"):
+    for k in ("reached", "collision", "stuck", "steps", "path_length", "time_to_goal"):
         np.testing.assert_array_equal(a[k], b[k])
         np.testing.assert_array_equal(a[k], c[k])
     assert a["reached"].any()
+    # the length is the arc length driven (sum |v| dt of the traced steps), the time to goal the
+    # reached episode's steps
+    np.testing.assert_allclose(a["path_length"], (np.abs(a["v"]) * a["valid"]).sum(1) * cfg.dt,
+                               rtol=1e-4)
+    assert np.isnan(a["time_to_goal"][~a["reached"]]).all()
+    np.testing.assert_allclose(a["time_to_goal"][a["reached"]], a["steps"][a["reached"]] * cfg.dt,
+                               rtol=1e-4)
     res, tr = run_episode(cfg, w, starts[0], goals[0], max_steps=900)
     last = int(res.steps) - 1
     assert abs(float(tr.x[last]) - float(a["x"][0, last])) < 1e-2   # float32, other fusion
