@@ -141,9 +141,9 @@ def main(argv=None) -> int:
         out["optima_s"] = time.perf_counter() - t0
     print(f"[scenarios] drawn in {out['scenarios_s']:.1f} s; optima {out.get('optima_s', 0):.1f} s", flush=True)
 
-    dwa_over = json.loads(args.dwa_config) if args.dwa_config else None
+    dwa_over = _json_object("dwa_config", args.dwa_config) if args.dwa_config else None
     config = dwa_config(scenarios[0], args.planner, dwa_over)
-    gcfg = json.loads(args.global_config) if args.global_config else {}
+    gcfg = _json_object("global_config", args.global_config) if args.global_config else {}
     if args.devices is not None:
         gcfg["devices"] = args.devices
     subgoal_list = [None] * args.n
@@ -303,6 +303,18 @@ def main(argv=None) -> int:
     return 0
 
 
+def _json_object(field: str, text: str) -> dict:
+    from ghho_jax.errors import InputError
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(field, text, f"not JSON: {err}") from None
+    if not isinstance(value, dict):
+        raise InputError(field, text, "must be a JSON object")
+    return value
+
+
 #: the arguments global plans depend on (``--plans``)
 PLAN_KEYS = ("n", "map", "profile", "unknown", "moving", "seed", "global_config", "devices", "distinct")
 
@@ -350,4 +362,12 @@ class _State:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except Exception as err:  # bad input: one line, non-zero exit
+        from ghho_jax.errors import InputError
+
+        if isinstance(err, InputError):
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
+        raise
