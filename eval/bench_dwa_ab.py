@@ -35,18 +35,10 @@ def main(argv=None) -> int:
 
     from bench_dwa import batch_inputs, bench_world, sharded_block
     from ghho_jax.dwa import default_config
-    from ghho_jax.errors import InputError
+    from ghho_jax.errors import check_json_object
     from ghho_jax.planners.common import sharded_call
 
-    overrides = []
-    for text in args.configs:
-        try:
-            over = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise InputError("configs", text, f"not JSON: {err}") from None
-        if not isinstance(over, dict):
-            raise InputError("configs", text, "must be a JSON object")
-        overrides.append(over)
+    overrides = [check_json_object("configs", text) for text in args.configs]
     world = bench_world()
     b = args.batch
     rows = batch_inputs(world, [45.0, 45.0], b, np.random.default_rng(0))
@@ -75,12 +67,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except Exception as err:  # one line, non-zero exit
-        from ghho_jax.errors import InputError
+    from ghho_jax.errors import exit_with_one_line_errors
 
-        if isinstance(err, InputError):
-            print(f"error: {err}", file=sys.stderr)
-            sys.exit(2)
-        raise
+    exit_with_one_line_errors(main)

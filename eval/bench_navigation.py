@@ -113,6 +113,7 @@ def main(argv=None) -> int:
     from ghho_jax.fusion import (_pad_subgoals, _run_dwa, _start_pose, default_max_steps, dwa_config,
                                  obstacle_slots, plan_scenarios, subgoals_from_paths, world_for)
     from ghho_jax.dwa import stack_obstacles
+    from ghho_jax.errors import check_json_object
     from ghho_jax.dwa.world import world_row
     from ghho_jax.maps import load_map
     from ghho_jax.reference import anyangle
@@ -141,9 +142,9 @@ def main(argv=None) -> int:
         out["optima_s"] = time.perf_counter() - t0
     print(f"[scenarios] drawn in {out['scenarios_s']:.1f} s; optima {out.get('optima_s', 0):.1f} s", flush=True)
 
-    dwa_over = _json_object("dwa_config", args.dwa_config) if args.dwa_config else None
+    dwa_over = check_json_object("dwa_config", args.dwa_config) if args.dwa_config else None
     config = dwa_config(scenarios[0], args.planner, dwa_over)
-    gcfg = _json_object("global_config", args.global_config) if args.global_config else {}
+    gcfg = check_json_object("global_config", args.global_config) if args.global_config else {}
     if args.devices is not None:
         gcfg["devices"] = args.devices
     subgoal_list = [None] * args.n
@@ -218,7 +219,7 @@ def main(argv=None) -> int:
                 if state is not None and args.deadline > 0:
                     guess = max(ran_here) if ran_here else state.compile_chunk_s()
                     if time.perf_counter() - t_process + guess > args.deadline:
-                        return None, (a, b)
+                        return None, chunk_s, compiled      # stopped before chunk a
                 t_chunk = time.perf_counter()
                 o = _run_dwa(config, worlds_of(a, b), starts[a:b], goals[a:b], subgoals[a:b],
                              n_sub[a:b], max_steps, devices=args.devices, traces=False,
@@ -235,19 +236,20 @@ def main(argv=None) -> int:
             compiled.append(compiling)
             for k in res:
                 res[k].append(o[k])
-        return {k: np.concatenate(v) for k, v in res.items()}, (chunk_s, compiled)
+        return {k: np.concatenate(v) for k, v in res.items()}, chunk_s, compiled
 
     if args.single_pass and (args.n // chunk < 2 or args.n % chunk):
         raise SystemExit("--single-pass needs at least two equal chunks (--chunk dividing --n)")
     if state is not None and not args.single_pass:
         raise SystemExit("--state-dir needs --single-pass")
     t0 = time.perf_counter()
-    res, (chunk_s, compiled) = run_all()
+    res, chunk_s, compiled = run_all()
     first = time.perf_counter() - t0
     if res is None:
-        a, b = chunk_s, compiled
-        done = a // chunk
-        out["incomplete"] = {"chunks_done": done, "chunks": args.n // chunk, "next_chunk": [a, b]}
+        done = len(chunk_s)
+        a = done * chunk
+        out["incomplete"] = {"chunks_done": done, "chunks": args.n // chunk,
+                             "next_chunk": [a, min(a + chunk, args.n)]}
         print(f"[resume] {done}/{args.n // chunk} chunks done; the next would pass --deadline "
               f"{args.deadline:.0f} s: run the same command again with --state-dir {state.path}",
               flush=True)
@@ -263,7 +265,7 @@ def main(argv=None) -> int:
         run_s = sum(warm) * len(chunk_s) / len(warm)
     else:
         t0 = time.perf_counter()
-        res, (chunk_s, _) = run_all()
+        res, chunk_s, _ = run_all()
         run_s = time.perf_counter() - t0
     steps = int(res["steps"].sum())
     out["episodes"] = {"first_call_s": first, "run_s": run_s, "max_steps": max_steps, "chunk": chunk,
@@ -301,18 +303,6 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2, default=str))
     return 0
-
-
-def _json_object(field: str, text: str) -> dict:
-    from ghho_jax.errors import InputError
-
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputError(field, text, f"not JSON: {err}") from None
-    if not isinstance(value, dict):
-        raise InputError(field, text, "must be a JSON object")
-    return value
 
 
 #: the arguments global plans depend on (``--plans``)
@@ -362,12 +352,6 @@ class _State:
 
 
 if __name__ == "__main__":
-    try:
-        raise SystemExit(main())
-    except Exception as err:  # bad input: one line, non-zero exit
-        from ghho_jax.errors import InputError
+    from ghho_jax.errors import exit_with_one_line_errors
 
-        if isinstance(err, InputError):
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(2) from None
-        raise
+    exit_with_one_line_errors(main)

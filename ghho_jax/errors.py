@@ -63,3 +63,29 @@ def check_point(field: str, value: Any) -> tuple[float, float]:
     if not np.all(np.isfinite(arr)):
         raise InputError(field, value, "must be finite (not NaN or inf)")
     return float(arr[0]), float(arr[1])
+
+
+def check_json_object(field: str, text: str) -> dict[str, Any]:
+    """``text`` parsed as a JSON object (a command-line argument of config overrides)."""
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(field, text, f"not JSON: {err}") from None
+    if not isinstance(value, dict):
+        raise InputError(field, text, "must be a JSON object")
+    return value
+
+
+def exit_with_one_line_errors(main: Any) -> None:
+    """Run a script's ``main()`` and exit with its code; an :class:`InputError` (bad input)
+    ends instead in one ``error: ...`` line on stderr and exit code 2, not a traceback."""
+    import sys
+
+    try:
+        code = main()
+    except InputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    raise SystemExit(code)
