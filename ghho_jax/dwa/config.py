@@ -240,6 +240,7 @@ class DWAConfig:
     use_dynamic_weighting: bool = True
     use_attraction: bool = True
     admissible_omega: bool = True     # Eq. (19) also bounds |w| by sqrt(2 dist b_w)
+    safety_distance: float = 0.0      # Sec. 3.1.2 (3): gap kept beyond the radius (m)
     brake_margin_steps: float = 2.0   # Eq. (19) dist shortened by this many v * dt (planner doc)
     normalise: str = "sum"            # classic DWA: each term divided by its sum over samples
     clearance_cap: float = 1.5
@@ -278,6 +279,7 @@ class DWAConfig:
     sense_moving: bool = True
     moving_margin: float = 0.0        # option: predicted moving obstacles grown by this (m) ...
     moving_margin_rate: float = 0.0   # ... plus this (m/s) times the prediction time
+    moving_reverse: bool = False      # rollouts also keep clear of each disc's reversed prediction
     # ---- navigation fixes beyond the paper (module docstring, "Navigation fixes")
     turn_speed_limit: bool = False    # v <= w_max d / (2 sin|heading error|)
     # ---- episodes
@@ -352,7 +354,7 @@ class DWAConfig:
                   "sensor_range", "sensor_fov", "subgoal_radius", "goal_tolerance", "stuck_time",
                   "clearance_cap", "detour_cell", "detour_lookahead", "orbit_guard_tau"):
             check_number(f, getattr(self, f), positive=True)
-        for f in ("v_min", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
+        for f in ("v_min", "safety_distance", "brake_margin_steps", "trap_depth", "trap_connect_ratio", "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol",
                   "stuck_progress", "sector_d0", "subgoal_los_margin", "subgoal_pass_radius",
                   "subgoal_merge", "subgoal_clearance", "subgoal_spacing", "moving_margin", "subgoal_skip_stalled",
                   "moving_margin_rate", "detour_margin", "orbit_guard"):

@@ -40,8 +40,8 @@ from jax import lax
 from ghho_jax import metrics
 from ghho_jax.dwa.config import DWAConfig
 from ghho_jax.dwa.planner import dwa_step, line_of_sight
-from ghho_jax.dwa.world import (World, join_world, sense, split_world, static_clearance_xy,
-                                true_clearance, world_axes, world_layout)
+from ghho_jax.dwa.world import (World, join_world, sense, split_world, stack_worlds,  # noqa: F401
+                                static_clearance_xy, true_clearance, world_axes, world_layout)
 from ghho_jax.errors import InputError, check_number
 
 
@@ -707,17 +707,6 @@ def run_episodes(config: DWAConfig, world: World, start_poses: Any, goals: Any,
                                                  n_subgoals, max_steps, batch=True, t0=t0,
                                                  sensed=sensed)
     return _episode_fn(cfg, ms, True, world_layout(wd))(wd, st, g, sg, n, t, sen)
-
-
-def stack_worlds(worlds: list[World]) -> World:
-    """Stack worlds of identical shapes into one batched World (leading axis B, every leaf: the
-    ``"batched"`` layout, for worlds whose known maps differ; the worlds of one map batch in
-    far less memory with :func:`ghho_jax.dwa.world.stack_obstacles`)."""
-    shapes = {tuple(np.shape(a) for a in jax.tree_util.tree_leaves(w)) for w in worlds}
-    if len(shapes) != 1:
-        raise InputError("worlds", len(worlds), "all worlds must have the same shapes "
-                         "(same map size, samples_per_cell, max_unknown, max_moving)")
-    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *worlds)
 
 
 def episode_metrics(result: EpisodeResult, traces: Traces, config: DWAConfig, *,

@@ -233,7 +233,9 @@ def line_of_sight(config: DWAConfig, world: World, xy: Any, goal: Any, dist_fn: 
     px = xy[0] + s * (goal - xy)[0]
     py = xy[1] + s * (goal - xy)[1]
     spacing = jnp.sqrt(jnp.sum((goal - xy) ** 2)) / (n - 1)
-    wide = jnp.all(dist_fn(px, py) >= config.radius + spacing / 2)
+    # the robot's own position is not tested: a robot standing at its radius from a wall still
+    # sees a target away from the wall
+    wide = jnp.all((dist_fn(px, py) >= config.radius + spacing / 2) | (jnp.arange(n) == 0))
     return free & wide
 
 
@@ -291,13 +293,27 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     box_mask = sensed & world.box_valid
     c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
     c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
+    if cfg.moving_reverse:
+        # a moving obstacle may turn back at any time (the discs sweep back and forth): the
+        # rollouts keep clear of its reversed prediction too
+        rev_x = mpos[:, 0:1] - ks[None, :] * mvel[:, 0:1]
+        rev_y = mpos[:, 1:2] - ks[None, :] * mvel[:, 1:2]
+        c_moving = jnp.minimum(c_moving, moving_distance_xy(world, gx, gy, rev_x[:, None, :],
+                                                            rev_y[:, None, :], seen))
     # option (config docstring): the constant-velocity prediction is wrong where a disc turns
     # back or is seen late, so its footprint grows with the prediction time (None: no op traced)
     margin_k = (cfg.moving_margin + cfg.moving_margin_rate * ks
                 if cfg.moving_margin > 0 or cfg.moving_margin_rate > 0 else None)   # (K,)
     if margin_k is not None:
         c_moving = c_moving - margin_k[None, :]
-    gap_k = jnp.minimum(c_static, c_moving) - cfg.radius                 # (N, K)
+    # Eq. (19)'s safety distance: a rollout point is unsafe within radius + safety_distance of an
+    # obstacle; a robot already inside that band (pushed there) may not go deeper, but may turn
+    # or move out
+    keep = cfg.radius + cfg.safety_distance
+    if cfg.safety_distance > 0:
+        c_now = dist_now(xy[0], xy[1])
+        keep = jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius)
+    gap_k = jnp.minimum(c_static, c_moving) - keep                       # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
     v, w = jnp.repeat(vs, nw), jnp.tile(ws, nv)
     # Eq. (19): distance travelled before the first unsafe rollout point. One reduction gives
@@ -318,11 +334,14 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # them into the reduction
     end_x, end_y = gx[:, -1], gy[:, -1]
     end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
+    if cfg.moving_reverse:
+        end_moving = jnp.minimum(end_moving, moving_distance_xy(world, end_x, end_y, rev_x[:, -1:],
+                                                                rev_y[:, -1:], seen))
     if margin_k is not None:
         end_moving = end_moving - margin_k[-1]
     end_gap = jnp.minimum(
         jnp.minimum(c_known[:, -1], box_distance_xy(end_x, end_y, world.boxes, box_mask)),
-        end_moving) - cfg.radius
+        end_moving) - keep
     dist = jnp.where(first < k_steps, travelled, travelled + jnp.maximum(end_gap, 0.0))
     dist = jnp.maximum(dist - cfg.brake_margin_steps * jnp.abs(v) * cfg.dt, 0.0)
     slack = dist - v * v / (2.0 * cfg.brake_v)            # >= 0 <=> v <= sqrt(2 dist b_v)

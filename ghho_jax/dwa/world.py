@@ -252,6 +252,17 @@ def stack_obstacles(worlds: list[World]) -> World:
     return first._replace(**{f: jnp.stack([getattr(w, f) for w in worlds]) for f in OBSTACLE_FIELDS})
 
 
+def stack_worlds(worlds: list[World]) -> World:
+    """Stack worlds of identical shapes into one batched World (leading axis B, every leaf: the
+    ``"batched"`` layout, for worlds whose known maps differ; the worlds of one map batch in
+    far less memory with :func:`ghho_jax.dwa.world.stack_obstacles`)."""
+    shapes = {tuple(np.shape(a) for a in jax.tree_util.tree_leaves(w)) for w in worlds}
+    if len(shapes) != 1:
+        raise InputError("worlds", len(worlds), "all worlds must have the same shapes "
+                         "(same map size, samples_per_cell, max_unknown, max_moving)")
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *worlds)
+
+
 def shares_map(worlds: list[World]) -> bool:
     """Whether all ``worlds`` have the same known map (so :func:`stack_obstacles` takes them).
     Worlds that ``make_world`` built from one map share its arrays, which is checked first."""
