@@ -72,6 +72,10 @@ class ControllerConfig:
       ``los_margin`` a little below the plan's margin, the robot cuts corners in the open but
       tracks the route itself where it runs close to obstacles (a door, a gap): there only route
       points just ahead keep that clearance on the straight line to them.
+    * ``plan_margin`` (m): the global plan keeps ``radius + plan_margin`` from the known map
+      (the runner plans with that clearance, and with the radius alone where the map leaves no
+      more: a one-cell door). Key points then do not sit on obstacle corners, and a plan through
+      a door runs down its middle. The route is simplified within this margin.
     * ``pass_keypoints``: in ``keypoints`` mode a key point also counts as arrived at once the
       robot's progress along the route has passed it (the paper says "arrive at the local subgoal
       point" without a rule; a robot whose turning circle is wider than ``subgoal_radius``
@@ -101,6 +105,7 @@ class ControllerConfig:
     lookahead: float = 0.0
     lookahead_points: int = 8
     los_margin: float = 0.1
+    plan_margin: float = 0.15
     skip_covered: bool = True
     pass_keypoints: bool = True
     progress_min: float = 0.3
@@ -140,13 +145,16 @@ class ControllerConfig:
         for f in ("progress_min", "progress_time", "stuck_time", "window_tau",
                   "blocked_range"):
             check_number(f, getattr(self, f), positive=True)
-        for f in ("lookahead", "los_margin", "recover_back_time", "recover_back_speed", "recover_turn_time"):
+        for f in ("lookahead", "los_margin", "plan_margin", "recover_back_time", "recover_back_speed", "recover_turn_time"):
             check_number(f, getattr(self, f), nonnegative=True)
         check_number("lookahead_points", self.lookahead_points, integer=True, minimum=1)
         check_number("max_replans", self.max_replans, integer=True, nonnegative=True)
         for f in ("skip_covered", "pass_keypoints", "recover", "replan"):
             if not isinstance(getattr(self, f), bool):
                 raise InputError(f, getattr(self, f), "must be true or false")
+        if self.los_margin > self.plan_margin:
+            raise InputError("los_margin", self.los_margin,
+                             f"must be <= plan_margin={self.plan_margin}")
         if self.stuck_time < self.progress_time:
             raise InputError("stuck_time", self.stuck_time,
                              f"must be >= progress_time={self.progress_time}")
@@ -327,6 +335,14 @@ def new_route(cfg: ControllerConfig, state: CtrlState, route: Route, pose: Any, 
     best = jnp.where(cfg.targeting == "path", 0.0, -d0).astype(f32)
     return state._replace(s=jnp.zeros((), f32), k=k0, best=best, t_stall=t,
                           mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
+                          replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
+
+
+def keep_route(state: CtrlState, t: Any) -> CtrlState:
+    """The state after the runner declined a replanning request (the planner found nothing but
+    a way exists): the request is cleared and the stall timer restarts on the same route."""
+    t = jnp.asarray(t, jnp.float32)
+    return state._replace(t_stall=t, mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
                           replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
 
 

@@ -7,8 +7,9 @@ A step: the controller decides from the robot's pose, velocity and time; the rob
 * **contact**: the true clearance (known map, *every* unknown box, the moving discs where they
   are) of the new pose is below the robot radius;
 * **collision** (at fault, ends the episode): a contact that the robot's own move made worse
-  (the clearance of the new pose below that of the old one, both at the new time). A disc that
-  runs into a robot standing still or backing away is a contact, not a collision.
+  (the clearance of the new pose below that of the old one, both at the new time) while it was
+  not braking at its deceleration limit. A disc that runs into a robot standing still, backing
+  away or stopping as hard as it can is a contact, not a collision (passive safety).
 
 Episodes run in *segments* of ``seg_steps`` steps (one jitted, vmapped call; each episode's
 chunks stop early once it is not running). Between segments, on the host:
@@ -110,7 +111,9 @@ def step(cfg: ctl.ControllerConfig, world: World, route: ctl.Route, ep: Episode,
     c_new = true_clearance(world, nxy, t1)
     c_old = true_clearance(world, pose[:2], t1)
     contact = c_new < d.radius
-    at_fault = contact & (c_new < c_old - 1e-6)
+    # passive safety: a robot braking at its deceleration limit (or standing) is not at fault
+    braking = jnp.abs(v) <= jnp.maximum(jnp.abs(ep.robot[3]) - d.brake_v * d.dt, 0.0) + 1e-4
+    at_fault = contact & (c_new < c_old - 1e-6) & ~braking
     moved = Episode(
         ctrl=ctrl, robot=jnp.stack([nx, ny, nth, v, w]), t=t1, steps=ep.steps + 1,
         collision=at_fault, contact=ep.contact | contact, length=ep.length + jnp.abs(v) * d.dt,
@@ -187,6 +190,11 @@ def _new_route_fn(cfg: ctl.ControllerConfig) -> Callable:
     return jax.jit(jax.vmap(lambda st, r, p, t: ctl.new_route(cfg, st, r, p, t)))
 
 
+@functools.lru_cache(maxsize=1)
+def _keep_fn() -> Callable:
+    return jax.jit(jax.vmap(ctl.keep_route))
+
+
 def _power_of_two_at_least(n: int) -> int:
     return 1 << max(0, int(math.ceil(math.log2(max(n, 1)))))
 
@@ -208,13 +216,15 @@ Replanner = Callable[[int, np.ndarray, np.ndarray, float], "ctl.Route | None"]
 
 def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, starts: Any,
                  max_steps: int, *, t0: Any = 0.0, sensed: Any = None,
-                 replanner: Replanner | None = None, traces: bool = False,
+                 replanner: Replanner | None = None, traces: bool = False, active: Any = None,
                  seg_steps: int = 128, max_width: int = 128, devices: int | None = None,
                  device_batch: int | None = None) -> dict[str, Any]:
     """Run B episodes (``routes`` stacked, ``starts`` (B, 5) or (B, 3)) to their end.
 
+    ``active`` (B,) bool: False episodes never start (no global plan).
     ``replanner(i, pose (5,), sensed (U,), t)`` answers episode ``i``'s replanning request with a
-    :class:`~ghho_jax.dwa.controller.Route` (host NumPy) or None (no way left). Returns NumPy
+    :class:`~ghho_jax.dwa.controller.Route` (host NumPy), None (no way left: the episode ends) or
+    a string (keep the current route). Returns NumPy
     arrays: the final :class:`Episode` fields flattened (``reached``, ``collision``, ``stuck``,
     ``steps``, ...), ``no_way`` (B,), ``routes`` (the route each episode ended on), ``route_log``
     (per episode, the list of ``(step, Route)`` installed by replanning), and with ``traces``
@@ -243,6 +253,8 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
     world_rows = jax.tree_util.tree_map(np.asarray, world_rows)
     eps = jax.tree_util.tree_map(np.array, _initial_fn(cfg, layout)(
         world, routes, starts, t0, sensed))
+    if active is not None:          # episodes without a plan never start
+        eps.ctrl.done[~np.asarray(active, bool)] = True
     group = episode_device_batch(device_batch)
     seg = segment_fn(cfg, max_steps, seg_steps, layout, traces)
     no_way = np.zeros(b, bool)
@@ -284,7 +296,7 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
         # replanning requests
         ask = np.nonzero(np.asarray(eps.ctrl.replan) & ~np.asarray(eps.ctrl.done)
                          & ~np.asarray(eps.collision) & (np.asarray(eps.steps) < max_steps))[0]
-        resumed = []
+        resumed: list[int] = []
         if len(ask):
             if replanner is None:
                 raise InputError("replanner", None, "the controller asks for replans (replan=True) "
@@ -294,13 +306,18 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
                 r = replanner(int(i), np.asarray(eps.robot[i]), np.asarray(eps.ctrl.sensed[i]),
                               float(eps.t[i]))
                 got.append(r)
-            ok = [j for j, r in enumerate(got) if r is not None]
+            ok = [j for j, r in enumerate(got) if isinstance(r, ctl.Route)]
+            kept = ask[[j for j, r in enumerate(got) if isinstance(r, str)]]
             for j, r in enumerate(got):
                 i = ask[j]
                 if r is None:
                     no_way[i] = True
                     eps.ctrl.done[i] = True      # ends here: no way left
                     eps.ctrl.replan[i] = False
+            if len(kept):
+                st = _keep_fn()(_take(eps.ctrl, kept), np.asarray(eps.t)[kept])
+                eps = eps._replace(ctrl=_put(eps.ctrl, kept, ctl.CtrlState(*st)))
+                resumed += list(kept)
             if ok:
                 size = routes.pts.shape[1]
                 new_r = [got[j] for j in ok]
@@ -317,7 +334,7 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
                 st = _new_route_fn(cfg)(_take(eps.ctrl, ii), fixed, np.asarray(eps.robot)[ii, :3],
                                         np.asarray(eps.t)[ii])
                 eps = eps._replace(ctrl=_put(eps.ctrl, ii, ctl.CtrlState(*st)))
-                resumed = list(ii)
+                resumed += list(ii)
         still = [i for i in run_now if live(eps)[i]]
         run_now = still + [i for i in resumed if i not in still]
         if not run_now and not waiting:

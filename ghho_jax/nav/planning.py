@@ -1,0 +1,164 @@
+"""Global plans for navigation: the configured planner with the robot's clearance, and replanning.
+
+Every plan keeps ``radius + plan_margin`` from the known obstacles (planner option
+``clearance``, in cells); where the map leaves no such way (a one-cell door for a wide robot) it
+is planned again with the radius plus 0.02 m. A replan (``ghho-dwa-replan``) plans from the
+robot's position on what it knows: the known map plus the unknown boxes it has sensed (never the
+moving discs). When the planner finds nothing, an exact planner on the same map (``anyangle``,
+radius = robot radius) decides whether a way exists at all: if not, the episode ends with "no
+way left"; if one does, the episode keeps its route (the planner failed, not the world).
+"""
+from __future__ import annotations
+
+import json
+from typing import Any, Sequence
+
+import numpy as np
+
+from ghho_jax.dwa import controller as ctl
+from ghho_jax.errors import InputError
+from ghho_jax.maps import GridMap
+from ghho_jax.nav import setup
+
+TIGHT_MARGIN = 0.02    # m beyond the radius where the comfortable margin leaves no way
+KEEP = "keep"          # a replanner's answer: keep the current route
+
+
+def plan_config(algo: str, cfg: ctl.ControllerConfig, grid_map: GridMap, margin: float,
+                extra: dict[str, Any] | None) -> dict[str, Any]:
+    """The planner's config for a plan with ``radius + margin`` of clearance."""
+    c = dict(extra or {})
+    clear = (cfg.radius + margin) / grid_map.resolution
+    if algo == "anyangle":
+        c["radius_m"] = (cfg.radius + margin)
+    else:
+        c["clearance"] = clear
+    return c
+
+
+def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[Any]:
+    from ghho_jax.planning import get_planner, get_planner_many
+
+    many = get_planner_many(algo)
+    if many is not None and len(starts) > 1:
+        return many(grid_map, list(starts), list(goals), seeds=list(seeds), config=dict(config))
+    plan = get_planner(algo)
+    out = []
+    for s, g, sd in zip(starts, goals, seeds):
+        out.extend(plan(grid_map, s, g, seeds=[int(sd)], config=dict(config)))
+    return out
+
+
+_CACHE: dict[Any, Any] = {}
+
+
+def plan_paths(scenarios: Sequence[Any], algo: str, seeds: Sequence[int],
+               cfg: ctl.ControllerConfig, extra: dict[str, Any] | None = None) -> list[Any]:
+    """The global plan of every (scenario, seed) on its known map (module docstring), batched per
+    map; memoised per process on (map, start, goal, algo, seed, config)."""
+    key_cfg = json.dumps(dict(extra or {}), sort_keys=True, default=str)
+    out: list[Any] = [None] * len(scenarios)
+    for margin in (cfg.plan_margin, TIGHT_MARGIN):
+        todo = [i for i in range(len(scenarios)) if out[i] is None or not out[i].success]
+        if not todo:
+            break
+        keys = {i: (hash(scenarios[i].grid_map), tuple(scenarios[i].start), tuple(scenarios[i].goal),
+                    algo, int(seeds[i]), key_cfg, round(cfg.radius + margin, 6)) for i in todo}
+        need = [i for i in todo if keys[i] not in _CACHE]
+        by_map: dict[int, list[int]] = {}
+        for i in need:
+            by_map.setdefault(id(scenarios[i].grid_map), []).append(i)
+        for idx in by_map.values():
+            gm = scenarios[idx[0]].grid_map
+            got = _call(algo, gm, [scenarios[i].start for i in idx], [scenarios[i].goal for i in idx],
+                        [seeds[i] for i in idx], plan_config(algo, cfg, gm, margin, extra))
+            for i, p in zip(idx, got):
+                _CACHE[keys[i]] = p
+        if len(_CACHE) > 200_000:
+            _CACHE.clear()
+        for i in todo:
+            p = _CACHE.get(keys[i])
+            if p is not None and (out[i] is None or p.success):
+                out[i] = p
+    return out
+
+
+def known_occupancy(scenario: Any, sensed: np.ndarray) -> np.ndarray:
+    """The known map plus the sensed unknown boxes (cells)."""
+    occ = scenario.grid_map.occupancy.copy()
+    for (x0, y0, x1, y1), s in zip(np.asarray(scenario.unknown_boxes, int).reshape(-1, 4), sensed):
+        if s:
+            occ[y0:y1, x0:x1] = True
+    return occ
+
+
+def _start_cell(occ: np.ndarray, gm: GridMap, xy: np.ndarray, radius_cells: float) -> tuple[int, int] | None:
+    """The free cell nearest to ``xy`` (m) whose centre keeps ``radius_cells`` of clearance."""
+    from ghho_jax.geometry import inflate_occupancy
+
+    free = ~inflate_occupancy(occ, radius_cells)
+    g = gm.to_grid(np.asarray(xy, float))
+    cells = np.argwhere(free)
+    if len(cells) == 0:
+        return None
+    d = np.hypot(cells[:, 1] + 0.5 - g[0], cells[:, 0] + 0.5 - g[1])
+    y, x = cells[int(np.argmin(d))]
+    return int(x), int(y)
+
+
+def no_way(occ: np.ndarray, gm: GridMap, start: tuple[int, int], goal: tuple[int, int],
+           radius_m: float) -> bool:
+    """Exact: no path of clearance ``radius_m`` from the start cell to the goal cell."""
+    from ghho_jax.reference.anyangle import anyangle
+
+    if occ[start[1], start[0]] or occ[goal[1], goal[0]]:
+        return True
+    path, _ = anyangle(occ, start, goal, radius=radius_m / gm.resolution)
+    return path is None
+
+
+class Replanner:
+    """Answers the runner's replanning requests (module docstring). Counts its calls and the
+    planner's failures (``calls``, ``failed``, ``no_way``)."""
+
+    def __init__(self, scenarios: Sequence[Any], algo: str, seeds: Sequence[int],
+                 cfg: ctl.ControllerConfig, extra: dict[str, Any] | None = None,
+                 route_size: int | None = None):
+        self.scenarios = list(scenarios)
+        self.algo = algo
+        self.seeds = [int(s) for s in seeds]
+        self.cfg = cfg
+        self.extra = dict(extra or {})
+        self.route_size = route_size
+        self.calls = np.zeros(len(self.scenarios), int)
+        self.failed = np.zeros(len(self.scenarios), int)
+        self.no_way = np.zeros(len(self.scenarios), bool)
+
+    def __call__(self, i: int, robot: np.ndarray, sensed: np.ndarray, t: float) -> Any:
+        """A new route, ``None`` (no way left) or ``KEEP`` (keep the current route)."""
+        from ghho_jax.planning import get_planner
+
+        sc = self.scenarios[i]
+        gm = sc.grid_map
+        cfg = self.cfg
+        self.calls[i] += 1
+        occ = known_occupancy(sc, sensed)
+        known = GridMap(occ, gm.resolution, gm.origin, gm.name)
+        start = _start_cell(occ, gm, robot[:2], cfg.radius / gm.resolution)
+        goal = tuple(int(v) for v in sc.goal)
+        if start is None or no_way(occ, gm, start, goal, cfg.radius):
+            self.no_way[i] = True
+            return None
+        seed = self.seeds[i] + 7919 * int(self.calls[i])
+        for margin in (cfg.plan_margin, TIGHT_MARGIN):
+            try:
+                (p,) = get_planner(self.algo)(known, start, goal, seeds=[seed],
+                                              config=plan_config(self.algo, cfg, gm, margin, self.extra))
+            except InputError:
+                continue
+            if p.success:
+                return setup.route_from_path(known, p.path, tolerance_m=cfg.plan_margin,
+                                             clearance_m=cfg.radius, start_m=robot[:2],
+                                             size=None)
+        self.failed[i] += 1
+        return KEEP
