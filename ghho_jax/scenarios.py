@@ -42,6 +42,13 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.maps import GridMap, builtin_scenario
 
 
+class ScenarioError(InputError):
+    """A random scenario that cannot be made on this map (reported per seed, not a bad input)."""
+
+
+DEFAULT_PROFILE = "paper"
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Scenario:
     name: str
@@ -50,7 +57,7 @@ class Scenario:
     goal: tuple[int, int]
     unknown_boxes: np.ndarray              # (k, 4) int cells [x0, y0, x1, y1), hidden from the planner
     moving: np.ndarray                     # (m, 7) [sx, sy, ex, ey, speed m/s, radius m, phase s]
-    profile: str = "paper"
+    profile: str = DEFAULT_PROFILE
     seed: int | None = None
     description: str = ""
 
@@ -144,15 +151,34 @@ def _near(box: np.ndarray, cell, keep_out: int) -> bool:
     return (x0 - keep_out <= cx < x1 + keep_out) and (y0 - keep_out <= cy < y1 + keep_out)
 
 
-def _crossing_disc(grid_map: GridMap, path: np.ndarray, frac: float, amplitude: float, speed: float,
-                   radius: float, nominal_speed: float) -> np.ndarray:
-    """A disc sweeping across the path at ``frac``, perpendicular to it, timed to meet the robot."""
-    from ghho_jax.geometry import clearance_field, sample_field
+_FIELD: list[Any] = [None, None]
+
+
+def _known_field(grid_map: GridMap) -> np.ndarray:
+    """The known map's clearance field in metres (4 samples per cell), kept for the last map."""
+    from ghho_jax.geometry import clearance_field
+
+    if _FIELD[0] is not grid_map.occupancy:
+        _FIELD[:] = [grid_map.occupancy, clearance_field(grid_map.occupancy, 4) * grid_map.resolution]
+    return _FIELD[1]
+
+
+def _disc_sweep(grid_map: GridMap, path: np.ndarray, frac: float, amplitude: float, speed: float,
+                radius: float, nominal_speed: float, direction: str = "across") -> np.ndarray:
+    """A disc sweeping through the path point at ``frac`` -- ``"across"`` the path, ``"along"``
+    it, or along the grid axis nearest to it (``"axis"``: aisles) -- as far as ``amplitude``
+    cells each way while it keeps clear of the known map, timed to meet a robot that drives
+    at ``nominal_speed``."""
+    from ghho_jax.geometry import sample_field
 
     p, d, s = _point_at(path, frac)
-    n = np.array([-d[1], d[0]])
-    field = clearance_field(grid_map.occupancy, 4) * grid_map.resolution
-    # shrink each side until the whole sweep keeps the disc clear of known obstacles
+    if direction == "across":
+        n = np.array([-d[1], d[0]])
+    elif direction == "along":
+        n = d
+    else:
+        n = np.array([1.0, 0.0]) if abs(d[0]) >= abs(d[1]) else np.array([0.0, 1.0])
+    field = _known_field(grid_map)
     ends = []
     for sign in (-1.0, 1.0):
         amp = amplitude
@@ -171,12 +197,19 @@ def _crossing_disc(grid_map: GridMap, path: np.ndarray, frac: float, amplitude: 
     return np.array([a[0], a[1], b[0], b[1], speed, radius, phase])
 
 
+def _crossing_disc(grid_map: GridMap, path: np.ndarray, frac: float, amplitude: float, speed: float,
+                   radius: float, nominal_speed: float) -> np.ndarray:
+    """A disc sweeping across the path at ``frac`` (the named scenarios' discs)."""
+    return _disc_sweep(grid_map, path, frac, amplitude, speed, radius, nominal_speed, "across")
+
+
 def _make(name, base, start, goal, boxes, moving, profile, description, seed=None) -> Scenario:
     boxes = np.asarray(boxes, dtype=np.int64).reshape(-1, 4)
     moving = np.asarray(moving, dtype=np.float64).reshape(-1, 7)
     return Scenario(name, base, tuple(start), tuple(goal), boxes, moving, profile, seed, description)
 
 
+NARROW_DISC_RADIUS = 0.25  # m: the discs of the last draws, for one-cell aisles
 NOMINAL_SPEED = 1.0  # m/s, used only to time the moving discs of the named scenarios
 
 
@@ -277,17 +310,24 @@ def corridor_passable(scenario: Scenario, width: float) -> bool:
 
 
 def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_moving: int = 2,
-                    profile: str = "paper", box_sizes: tuple[int, ...] = (1, 2), keep_out: int = 3,
-                    speed_range: tuple[float, float] = (0.2, 0.6), disc_radius: float = 0.4,
-                    amplitude_range: tuple[float, float] = (2.0, 5.0), min_distance: float | None = None,
-                    max_tries: int = 200, name: str = "random",
+                    profile: str = DEFAULT_PROFILE, box_sizes: tuple[int, ...] = (1, 2),
+                    keep_out: int = 3, speed_range: tuple[float, float] = (0.2, 0.6),
+                    disc_radius: float = 0.4, amplitude_range: tuple[float, float] = (2.0, 5.0),
+                    min_distance: float | None = None, max_tries: int = 200, name: str = "random",
                     max_detour: float | None = None) -> Scenario:
-    """Draw a random scenario on ``grid_map`` (see the module docstring)."""
+    """Draw a random scenario on ``grid_map`` (see the module docstring). Every draw that does not
+    fit (a box on the start, the goal or another obstacle, or one that leaves no way; a disc whose
+    sweep is shorter than a cell) is redrawn from the same seeded generator, up to ``max_tries``
+    times per obstacle (boxes shrink to one cell after half of them; discs cross the path, then,
+    for corridors too narrow to cross, sweep along it, then along the nearest grid axis with a
+    radius of at most ``NARROW_DISC_RADIUS``, a person in an aisle); only then does it raise
+    :class:`ScenarioError`."""
     seed = check_number("seed", seed, integer=True, nonnegative=True)
     n_unknown = check_number("n_unknown", n_unknown, integer=True, nonnegative=True)
     n_moving = check_number("n_moving", n_moving, integer=True, nonnegative=True)
     keep_out = check_number("keep_out", keep_out, integer=True, nonnegative=True)
     disc_radius = check_number("disc_radius", disc_radius, positive=True)
+    max_tries = check_number("max_tries", max_tries, integer=True, minimum=1)
     for i, v in enumerate(speed_range):
         check_number(f"speed_range[{i}]", v, nonnegative=True)
     rng = np.random.default_rng(seed)
@@ -306,8 +346,8 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
         if np.hypot(gx - sx, gy - sy) >= min_distance and _reachable(occ, start, goal, radius, res):
             break
     else:
-        raise InputError("map", grid_map.name or grid_map.shape,
-                         f"no reachable start/goal pair at least {min_distance:.1f} cells apart found")
+        raise ScenarioError("map", grid_map.name or grid_map.shape,
+                            f"no reachable start/goal pair at least {min_distance:.1f} cells apart found")
     path = _known_path(grid_map, start, goal)
     known_len = _route_length(occ, start, goal, radius, res)
     if max_detour is not None:
@@ -316,9 +356,10 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
     boxes: list[np.ndarray] = []
     truth = occ.copy()
     for k in range(n_unknown):
-        for _ in range(max_tries):
+        for attempt in range(max_tries):
             p, _, _ = _point_at(path, rng.uniform(0.1, 0.9))
-            size = int(rng.choice(box_sizes)), int(rng.choice(box_sizes))
+            sizes = box_sizes if attempt < max_tries // 2 else (1,)
+            size = int(rng.choice(sizes)), int(rng.choice(sizes))
             b = _clip_box(_box_at(p + rng.uniform(-1.0, 1.0, 2), size), grid_map)
             if b[2] <= b[0] or b[3] <= b[1] or _near(b, start, keep_out) or _near(b, goal, keep_out):
                 continue
@@ -335,14 +376,19 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
             boxes.append(b)
             break
         else:
-            raise InputError("n_unknown", n_unknown, f"could not place unknown obstacle {k + 1} on this map "
-                             "without blocking the goal or touching the start/goal")
-    # 3) moving discs crossing the path, never sweeping over start or goal
+            raise ScenarioError("n_unknown", n_unknown, f"could not place unknown obstacle {k + 1} "
+                                f"in {max_tries} draws without blocking the goal or touching the "
+                                "start/goal")
+    # 3) moving discs crossing the path (along it in a corridor too narrow to cross), never
+    # sweeping over start or goal
     moving: list[np.ndarray] = []
     for k in range(n_moving):
-        for _ in range(max_tries):
-            disc = _crossing_disc(grid_map, path, rng.uniform(0.15, 0.85), rng.uniform(*amplitude_range),
-                                  rng.uniform(*speed_range), disc_radius, NOMINAL_SPEED)
+        for attempt in range(max_tries):
+            stage = min(2, 3 * attempt // max_tries)
+            way = ("across", "along", "axis")[stage]
+            size = disc_radius if stage < 2 else min(disc_radius, NARROW_DISC_RADIUS)
+            disc = _disc_sweep(grid_map, path, rng.uniform(0.05, 0.95), rng.uniform(*amplitude_range),
+                               rng.uniform(*speed_range), size, NOMINAL_SPEED, way)
             a, b = disc[0:2], disc[2:4]
             if np.hypot(*(b - a)) < 1.0:
                 continue
@@ -354,6 +400,20 @@ def random_scenario(grid_map: GridMap, seed: int, *, n_unknown: int = 3, n_movin
             moving.append(disc)
             break
         else:
-            raise InputError("n_moving", n_moving, f"could not place moving obstacle {k + 1} across the path")
+            raise ScenarioError("n_moving", n_moving, f"could not place moving obstacle {k + 1} "
+                                f"across or along the path in {max_tries} draws")
     return _make(name, grid_map, start, goal, boxes, moving, profile,
                  f"random: {n_unknown} unknown boxes, {n_moving} moving discs", seed=seed)
+
+
+def random_scenarios(grid_map: GridMap, seeds: Any, **kwargs: Any
+                     ) -> tuple[list[Scenario], list[dict[str, Any]]]:
+    """:func:`random_scenario` for every seed: ``(scenarios, failures)``. A seed whose scenario
+    cannot be made is reported in ``failures`` (``{"seed", "reason"}``) and the others are made."""
+    made, failed = [], []
+    for s in seeds:
+        try:
+            made.append(random_scenario(grid_map, int(s), **kwargs))
+        except ScenarioError as e:
+            failed.append({"seed": int(s), "reason": str(e)})
+    return made, failed

@@ -22,10 +22,11 @@ admissible sample. When no sample is admissible anyway, the least-violating one 
 ``dist - v^2 / (2 b_v)``) is taken and ``StepInfo.no_admissible`` is set.
 
 Line of sight (Sec. 3.1.5): the segment from the robot to the (sub)goal must be free on the known
-map by the exact :func:`ghho_jax.geometry.segment_free` *and* ``los_samples`` evenly spaced points on
-it (spacing ``s``) must have clearance (known + sensed + visible moving obstacles) of at least
-``radius + s / 2``; clearance is 1-Lipschitz, so every point of the segment then clears the robot
-radius (up to the field's sub-cell interpolation error).
+map by the exact :func:`ghho_jax.geometry.segment_free` *and* every pair of consecutive points of
+``los_samples`` evenly spaced ones on it (spacing ``s``), clearances ``c_k`` and ``c_k+1`` (known +
+sensed + visible moving obstacles), must have ``(c_k + c_k+1 - s) / 2 >= radius``; clearance is
+1-Lipschitz, so every point of the segment then clears the robot radius (up to the field's
+sub-cell interpolation error). The first interval, from the robot, is not tested.
 
 Speed (same decisions as the straightforward implementation, see ``eval/bench_dwa.py``)
 ------------------------------------------------------------------------------------
@@ -233,9 +234,12 @@ def line_of_sight(config: DWAConfig, world: World, xy: Any, goal: Any, dist_fn: 
     px = xy[0] + s * (goal - xy)[0]
     py = xy[1] + s * (goal - xy)[1]
     spacing = jnp.sqrt(jnp.sum((goal - xy) ** 2)) / (n - 1)
-    # the robot's own position is not tested: a robot standing at its radius from a wall still
-    # sees a target away from the wall
-    wide = jnp.all((dist_fn(px, py) >= config.radius + spacing / 2) | (jnp.arange(n) == 0))
+    # clearance is 1-Lipschitz: between two samples it is at least (c_k + c_k+1 - spacing) / 2.
+    # The first interval, from the robot itself, is not tested: a robot standing at its radius
+    # from a wall still sees a target away from the wall
+    c = dist_fn(px, py)
+    low = 0.5 * (c[:-1] + c[1:] - spacing)
+    wide = jnp.all((low >= config.radius) | (jnp.arange(n - 1) == 0))
     return free & wide
 
 

@@ -51,6 +51,8 @@ GLOBAL_DEFAULTS = {"population": 20, "iterations": 40}
 #: :class:`ghho_jax.dwa.config.DWAConfig`).
 ROBOT_SAFETY = dict(safety_distance=0.05, admissible_omega=False, moving_reverse=True,
                     turn_speed_limit=True)
+#: How the improved DWA reads the paper's "continuous obstacle" (Sec. 3.1.4) in every mode.
+CONTINUITY = dict(trap_full_fan=True, trap_ignore_border=True)
 
 
 def check_planner(name: str) -> str:
@@ -71,7 +73,8 @@ def controller_config(planner: str, profile: str = DEFAULT_PROFILE,
     field overrides by name (controller and DWA fields alike)."""
     check_planner(planner)
     variant = "traditional" if planner == "dwa" else "improved"
-    dwa = default_config(profile=profile, variant=variant, nav_fixes=False, **ROBOT_SAFETY)
+    extra = dict(ROBOT_SAFETY, **(CONTINUITY if variant == "improved" else {}))
+    dwa = default_config(profile=profile, variant=variant, nav_fixes=False, **extra)
     mode = {"dwa": ctl.goal_mode, "ghho-dwa": ctl.paper_mode,
             "ghho-dwa-replan": ctl.practical_mode}.get(planner, ctl.paper_mode)
     cfg = mode(dwa)
