@@ -1,8 +1,8 @@
 """Rerun recordings (``.rrd``) of DWA / GHHO-DWA episodes, written without a viewer.
 
 The input is :class:`EpisodeLog`, a plain backend-neutral dataclass of NumPy arrays in **metres**
-(world coordinates ``origin + grid * resolution``) that the fusion code, the DWA episodes
-(:func:`episode_log_from_traces`) or the physics backends fill. :func:`record_episode` writes one
+(world coordinates ``origin + grid * resolution``); :func:`episode_log` fills one from a
+navigation result (any backend). :func:`record_episode` writes one
 episode, :func:`record_batch` several into one recording (one subtree ``/episodes/<i>`` each).
 
 Entity tree of one episode (``<p>`` is empty for :func:`record_episode`, ``/episodes/<i>`` in a
@@ -235,71 +235,56 @@ class EpisodeLog:
         return None
 
 
-def episode_log_from_traces(grid_map: GridMap, traces: Any, *, result: Any = None,
-                            index: int | None = None, world: Any = None,
-                            global_path_m: Any = None, key_points_m: Any = None,
-                            goal_m: Any = None, robot_radius: float = 0.3, name: str = "",
-                            metrics: Mapping | None = None) -> EpisodeLog:
-    """An :class:`EpisodeLog` from the :class:`ghho_jax.dwa.episode.Traces` of one episode.
+def episode_log(result: Any, index: int) -> EpisodeLog:
+    """The :class:`EpisodeLog` of episode ``index`` of a :class:`ghho_jax.nav.navigate.NavResult`:
+    one row per observation, the start first, then the state after every step (the rows the
+    replay's decisions are taken at); unknown boxes and moving discs from the scenario, the global
+    path and the route's key points, the episode's row as ``metrics``."""
+    import jax
+    import jax.numpy as jnp
 
-    ``index`` picks one episode of a batch (``run_episodes``); only the ``valid`` steps are kept.
-    ``world`` (the :class:`ghho_jax.dwa.world.World` the episode ran in, batched or not) supplies
-    the unknown boxes and the moving obstacles (positions at each step's time; a rounded box is
-    drawn as its bounding disc). ``result`` (:class:`EpisodeResult`) fills ``metrics`` when
-    ``metrics`` is None. The traces carry no candidates, chosen rollouts, sectors or cost terms, so
-    those stay absent."""
-    def pick(a: Any) -> np.ndarray:
-        a = np.asarray(a)
-        if index is None:
-            return a
-        if a.ndim == 0 or not (-a.shape[0] <= index < a.shape[0]):
-            raise InputError("index", index, f"out of range for a batch of shape {a.shape}")
-        return a[index]
+    from ghho_jax.dwa.world import moving_state
+    from ghho_jax.nav import setup
 
-    for field in ("x", "y", "theta", "v", "w", "t", "valid"):
-        if not hasattr(traces, field):
-            raise InputError("traces", type(traces).__name__, f"has no field {field!r} "
-                             "(expected ghho_jax.dwa.episode.Traces)")
-    valid = pick(traces.valid).astype(bool)
-    if valid.ndim != 1:
-        raise InputError("index", index, f"traces are batched {np.shape(traces.valid)}; pass index")
+    sc = result.scenarios[index]
+    gm = sc.grid_map
+    tr = result.traces
+    if tr is None:
+        raise InputError("result.traces", None, "the run kept no traces (traces=False)")
+    valid = np.asarray(tr["valid"][index]).astype(bool)
     if not valid.any():
-        raise InputError("traces.valid", 0, "the episode has no valid step")
-    sel = lambda a: pick(a)[valid].astype(np.float64)  # noqa: E731
-    t = sel(traces.t)
-    pose = np.stack([sel(traces.x), sel(traces.y), sel(traces.theta)], axis=1)
-    clearance = sel(traces.clearance) if getattr(traces, "clearance", None) is not None else None
-    boxes = moving_xy = moving_r = None
-    if world is not None:
-        b = np.asarray(world.boxes)
-        bv = np.asarray(world.box_valid).astype(bool)
-        mv = np.asarray(world.moving)
-        mval = np.asarray(world.moving_valid).astype(bool)
-        if b.ndim == 3:                          # batched worlds
-            if index is None:
-                raise InputError("index", index, "batched world: pass index")
-            b, bv, mv, mval = b[index], bv[index], mv[index], mval[index]
-        boxes = b[bv]
-        mv = mv[mval]
-        if len(mv):
-            from ghho_jax.dwa.world import moving_state
-            import jax
-            import jax.numpy as jnp
+        raise InputError("index", index, "the episode has no valid step")
+    route = result.routes[index]
+    start = setup.start_pose(sc, None if route is None or len(route) < 2 else route[1])
+    sel = lambda k: np.asarray(tr[k][index])[valid].astype(np.float64)  # noqa: E731
+    t = np.concatenate([[sel("t")[0] - result.config.dt], sel("t")])
+    pose = np.concatenate([start[None, :3], np.stack([sel("x"), sel("y"), sel("theta")], 1)])
+    v = np.concatenate([[0.0], sel("v")])
+    w = np.concatenate([[0.0], sel("w")])
+    world = setup.world_for(sc)
+    clearance = None
+    if "clearance" in tr:
+        from ghho_jax.dwa.world import true_clearance
 
-            sub = world._replace(moving=jnp.asarray(mv, jnp.float32))
-            pos = jax.vmap(lambda tt: moving_state(sub, tt)[0])(jnp.asarray(t, jnp.float32))
-            moving_xy = np.asarray(pos, np.float64)
-            moving_r = mv[:, 5] + np.hypot(mv[:, 6], mv[:, 7])
-    if metrics is None:
-        metrics = {}
-        if result is not None:
-            for key, val in result._asdict().items():
-                val = np.asarray(pick(val))
-                metrics[key] = val.item() if val.dtype != bool else bool(val)
-    return EpisodeLog(grid_map=grid_map, t=t, pose=pose, v=sel(traces.v), w=sel(traces.w),
-                      clearance=clearance, unknown_boxes_m=boxes, global_path_m=global_path_m,
-                      key_points_m=key_points_m, moving_xy=moving_xy, moving_radius=moving_r,
-                      goal_m=goal_m, robot_radius=robot_radius, name=name, metrics=dict(metrics))
+        c0 = float(jax.jit(true_clearance)(world, jnp.asarray(start[:2]), jnp.float32(t[0])))
+        clearance = np.concatenate([[c0], sel("clearance")])
+    boxes = np.asarray(world.boxes)[np.asarray(world.box_valid)]
+    mv = np.asarray(world.moving)[np.asarray(world.moving_valid)]
+    moving_xy = moving_r = None
+    if len(mv):
+        sub = world._replace(moving=jnp.asarray(mv, jnp.float32))
+        moving_xy = np.asarray(jax.vmap(lambda tt: moving_state(sub, tt)[0])(jnp.asarray(t, jnp.float32)),
+                               np.float64)
+        moving_r = mv[:, 5] + np.hypot(mv[:, 6], mv[:, 7])
+    path = result.global_paths[index]
+    row = result.episodes[index]
+    return EpisodeLog(grid_map=gm, t=t, pose=pose, v=v, w=w, clearance=clearance,
+                      unknown_boxes_m=boxes, global_path_m=None if path is None else gm.to_world(path),
+                      key_points_m=None if route is None or result.planner == "dwa" else route[1:],
+                      moving_xy=moving_xy, moving_radius=moving_r,
+                      goal_m=setup.cell_centre(gm, sc.goal), robot_radius=result.config.radius,
+                      name=f"{sc.name}/{result.planner}/seed{row['seed']}",
+                      metrics={k: v for k, v in row.items() if not isinstance(v, (list, dict))})
 
 
 # --------------------------------------------------------------------------- rerun plumbing

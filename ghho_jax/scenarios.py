@@ -214,13 +214,13 @@ NOMINAL_SPEED = 1.0  # m/s, used only to time the moving discs of the named scen
 
 
 #: The route the named ``paper-50`` scenarios put their obstacles on (cell-centre coordinates):
-#: the key points of the default GHHO's global path for seed 0 (50 hawks x 200 iterations,
-#: column encoding; seeds 0-7 give the same corridor within 1-2 cells, checked by
-#: tests/test_scenarios). The paper places its unknown obstacles on its planner's own path
-#: (Figs. 14-15); boxes on the A* path, which GHHO's route does not follow, were never met.
+#: the key points of the best column-encoded path (GHHO's encoding, one row per column) that keeps
+#: the paper robot's planning clearance (radius 0.3 m + 0.15 m margin) from the known map -- the
+#: route GHHO converges to (the QBot 2e's clearance gives the same corridor and length). The paper
+#: places its unknown obstacles on its planner's own path (Figs. 14-15).
 GHHO_ROUTE_PAPER50 = np.array([
-    [0.5, 0.5], [25.5, 0.5], [26.5, 1.5], [27.5, 1.5], [28.5, 0.5], [42.5, 0.5], [43.5, 23.5],
-    [46.5, 26.5], [47.5, 42.5], [48.5, 47.5], [49.5, 49.5]])
+    [0.5, 0.5], [1.5, 4.5], [2.5, 9.5], [4.5, 17.5], [5.5, 22.5], [9.5, 22.5], [24.5, 37.5],
+    [32.5, 37.5], [42.5, 47.5], [47.5, 47.5], [49.5, 49.5]])
 
 
 def _paper50_named(name: str) -> Scenario:
@@ -254,7 +254,7 @@ def _paper50_named(name: str) -> Scenario:
                       "three unknown boxes, three moving discs"),
     }
     boxes, moving, description = specs[name]
-    return _make(name, gm, start, goal, boxes, moving, "paper", description)
+    return _make(name, gm, start, goal, boxes, moving, DEFAULT_PROFILE, description)
 
 
 SCENARIO_NAMES = ("unknown-0", "unknown-1", "unknown-many", "dynamic-1", "dynamic-2", "dynamic-3",

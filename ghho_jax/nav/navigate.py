@@ -93,7 +93,7 @@ class NavResult:
     episodes: list[dict[str, Any]]
     global_paths: list[np.ndarray | None]      # grid coordinates
     routes: list[np.ndarray | None]            # metres: the route each episode started on
-    route_logs: list[list[tuple[int, np.ndarray]]]   # (step, route in m) installed by replans
+    route_logs: list[list[tuple[int, np.ndarray | None]]]  # (decision, route m | None: kept)
     traces: dict[str, np.ndarray] | None       # (B, T)
     wall_s: float = 0.0
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
@@ -220,7 +220,8 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         scenarios=scs, planner=planner, backend=backend, config=cfg, seeds=seeds, episodes=rows,
         global_paths=[p.path if (p is not None and p.success) else None for p in plans],
         routes=[None if r is None else np.asarray(r.pts[:int(r.n)]) for r in routes],
-        route_logs=[[(s, np.asarray(r.pts[:int(r.n)])) for s, r in log] for log in out["route_log"]],
+        route_logs=[[(s, None if r is None else np.asarray(r.pts[:int(r.n)])) for s, r in log]
+                    for log in out["route_log"]],
         traces=tr, wall_s=time.perf_counter() - t0, timings=timings, note=note)
     return res
 

@@ -177,6 +177,7 @@ def _group(cfg, sc, world, routes, starts, max_steps, backend, replanner, active
                     done[i] = True
                     continue
                 if isinstance(r, str):
+                    route_log[i].append((int(steps[i]), None))
                     one = ctl.keep_route(one, t1[i])
                 else:
                     size = routes.pts.shape[1]

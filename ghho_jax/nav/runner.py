@@ -227,7 +227,8 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
     a string (keep the current route). Returns NumPy
     arrays: the final :class:`Episode` fields flattened (``reached``, ``collision``, ``stuck``,
     ``steps``, ...), ``no_way`` (B,), ``routes`` (the route each episode ended on), ``route_log``
-    (per episode, the list of ``(step, Route)`` installed by replanning), and with ``traces``
+    (per episode, the ``(step, Route)`` installed by replanning before decision ``step``; Route
+    None: the request was declined, the route kept), and with ``traces``
     the (B, T) :class:`Trace` arrays (T = the longest episode)."""
     from ghho_jax.planners.common import episode_device_batch, sharded_call
 
@@ -315,6 +316,8 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
                     eps.ctrl.done[i] = True      # ends here: no way left
                     eps.ctrl.replan[i] = False
             if len(kept):
+                for i in kept:
+                    route_log[i].append((int(eps.steps[i]), None))
                 st = _keep_fn()(_take(eps.ctrl, kept), np.asarray(eps.t)[kept])
                 eps = eps._replace(ctrl=_put(eps.ctrl, kept, ctl.CtrlState(*st)))
                 resumed += list(kept)
