@@ -12,6 +12,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ghho_jax.errors import InputError, check_number
+from ghho_jax.scenarios import DEFAULT_PROFILE
 
 EXAMPLES_PLAN = """examples:
   ghho-dwa plan --map paper-20 --algo anyangle
@@ -22,10 +23,11 @@ EXAMPLES_PLAN = """examples:
 
 
 EXAMPLES_NAVIGATE = """examples:
-  ghho-dwa navigate --scenario unknown-1 --planner ghho-dwa
-  ghho-dwa navigate --scenario dynamic-2 --planner dwa --runs 5 --json
-  ghho-dwa navigate --scenario random --map paper-50 --planner ghho-dwa --runs 10 --seed 100
-  ghho-dwa navigate --scenario lab --planner ghho-dwa --record lab.rrd
+  ghho-dwa navigate --scenario dynamic-1 --planner ghho-dwa-replan
+  ghho-dwa navigate --scenario unknown-1 --planner ghho-dwa --runs 5 --json
+  ghho-dwa navigate --scenario random --map paper-50 --planner ghho-dwa-replan --runs 10 --seed 100
+  ghho-dwa navigate --scenario lab --planner ghho-dwa-replan --profile qbot2e --record lab.rrd
+  ghho-dwa navigate --scenario dynamic-3 --planner ghho-dwa-replan --backend native
 """
 
 
@@ -161,8 +163,9 @@ def cmd_maps(args: argparse.Namespace) -> int:
 
 
 def cmd_navigate(args: argparse.Namespace) -> int:
-    from ghho_jax.fusion import check_backend, check_planner, navigate, summarise
-    from ghho_jax.scenarios import get_scenario, random_scenario
+    from ghho_jax.nav.navigate import check_backend, check_planner, navigate
+    from ghho_jax.nav.stats import summarise
+    from ghho_jax.scenarios import get_scenario, random_scenarios
     from ghho_jax.versions import package_versions
 
     check_planner(args.planner)
@@ -170,70 +173,67 @@ def cmd_navigate(args: argparse.Namespace) -> int:
     runs = check_number("runs", args.runs, integer=True, minimum=1)
     seed = check_number("seed", args.seed, integer=True, nonnegative=True)
     seeds = list(range(seed, seed + runs))
-    dwa_overrides = _parse_overrides(args.set)
+    overrides = _parse_overrides(args.set)
     global_config = _parse_overrides(args.global_set)
     devices = _check_devices(args.devices)
     if devices is not None and backend != "kinematic":
         raise InputError("devices", devices, f"applies to the kinematic backend, not {backend}")
     if devices is not None and args.planner != "dwa":
         global_config.setdefault("devices", devices)
+    failed: list[dict[str, Any]] = []
     if args.scenario == "random":
         if not args.map:
             raise InputError("--map", None, "required with --scenario random")
         from ghho_jax.maps import load_map
 
         grid_map = load_map(args.map)
-        from ghho_jax.fusion import navigate_batch
-
-        scenarios = [random_scenario(grid_map, s, n_unknown=args.unknown, n_moving=args.moving,
-                                     profile=args.profile or "paper") for s in seeds]
-        results = [navigate_batch(scenarios, args.planner, seeds, backend=backend, max_steps=args.max_steps,
-                                  global_config=global_config, dwa_overrides=dwa_overrides, devices=devices)]
-        episodes = [dict(e, scenario=sc.as_dict()) for e, sc in zip(results[0].episodes, scenarios)]
+        scenarios, failed = random_scenarios(grid_map, seeds, n_unknown=args.unknown,
+                                             n_moving=args.moving, profile=args.profile)
+        seeds = [sc.seed for sc in scenarios]
         scenario_name = f"random:{args.map}"
+        if not scenarios:
+            raise InputError("--scenario", "random", f"no scenario could be made: {failed[0]['reason']}")
     else:
-        sc = get_scenario(args.scenario)
-        if args.profile:
-            import dataclasses
-
-            sc = dataclasses.replace(sc, profile=args.profile)
-        results = [navigate(sc, args.planner, seeds, backend=backend, max_steps=args.max_steps,
-                            global_config=global_config, dwa_overrides=dwa_overrides, devices=devices)]
-        episodes = results[0].episodes
+        scenarios = [get_scenario(args.scenario)] * len(seeds)
         scenario_name = args.scenario
+    profile = args.profile
+    res = navigate(scenarios, args.planner, seeds, profile=profile, backend=backend,
+                   overrides=overrides, global_algo=args.global_algo, global_config=global_config,
+                   max_steps=args.max_steps, devices=devices)
+    episodes = res.episodes
+    if args.scenario == "random":
+        episodes = [dict(e, scenario=sc.as_dict()) for e, sc in zip(episodes, scenarios)]
     out = {"scenario": scenario_name, "planner": args.planner, "backend": backend,
-           "episodes": episodes, "summary": summarise(episodes),
-           "config": {"dwa": dwa_overrides, "global": global_config, "max_steps": args.max_steps,
-                      "devices": devices},
-           "versions": package_versions()}
+           "profile": profile, "episodes": episodes, "summary": summarise(episodes),
+           "scenarios_not_made": failed,
+           "config": {"overrides": overrides, "global_algo": args.global_algo or None,
+                      "global": global_config, "max_steps": args.max_steps, "devices": devices},
+           "note": res.note, "versions": package_versions()}
     if args.record:
-        from ghho_jax.fusion import episode_logs
+        from ghho_jax.nav.replay import episode_logs
         from ghho_jax.record import record_batch
-        from ghho_jax.replay import POINT_BUDGET
 
-        # dwa / ghho-dwa episodes: the DWA replayed at every recorded state (candidates, chosen
-        # rollout, sector, cost terms); the candidate budget is shared by the episodes
-        n_ep = sum(len(r.episodes) for r in results)
-        budget = max(POINT_BUDGET // max(n_ep, 1), 50_000)
-        logs = [log for r in results for log in episode_logs(
-            r, candidates=True, candidate_budget=budget, dwa_overrides=dwa_overrides)]
-        record_batch(logs, args.record)
+        record_batch(episode_logs(res, candidates=True), args.record)
         out["recording"] = str(args.record)
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(out, default=float))
     else:
-        print(f"scenario {scenario_name}  planner {args.planner}  backend {backend}")
-        print(f"{'seed':>6} {'reached':>8} {'collision':>9} {'stuck':>6} {'time_s':>8} {'length':>8} "
-              f"{'turns':>6} {'min_clear':>9}  reason")
+        print(f"scenario {scenario_name}  planner {args.planner}  backend {backend}  profile {profile}")
+        print(f"{'seed':>6} {'failure':>12} {'time_s':>8} {'length':>8} {'turns':>6} {'gap':>7} "
+              f"{'replans':>7}")
         for e in episodes:
             t = f"{e['time_s']:.1f}" if e["time_s"] is not None else "-"
-            mc = f"{e['min_clearance']:.3f}" if e["min_clearance"] is not None else "-"
-            print(f"{e['seed']:>6} {str(e['reached']):>8} {str(e['collision']):>9} {str(e['stuck']):>6} {t:>8} "
-                  f"{e['length']:>8.2f} {e['turns']:>6} {mc:>9}  {e['reason'] or ''}")
+            gap = f"{e['gap']:.3f}" if e["gap"] is not None else "-"
+            print(f"{e['seed']:>6} {e['failure']:>12} {t:>8} {e['length']:>8.2f} "
+                  f"{e.get('turns', '-'):>6} {gap:>7} {e['replans']:>7}")
         sm = out["summary"]
         lo, hi = sm["reached_ci95"]
-        print(f"reached {sm['reached_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}), collision rate "
-              f"{sm['collision_rate']:.3f}, stuck rate {sm['stuck_rate']:.3f}")
+        print(f"reached {sm['reached']}/{sm['rated']} = {sm['reached_rate']:.3f} (95% CI {lo:.3f}-{hi:.3f}), "
+              f"collisions {sm['collision']}; classes {sm['classes']}"
+              + (f"; {sm['no_way_scenarios']} scenario(s) leave no way (not rated)"
+                 if sm["no_way_scenarios"] else ""))
+        for f in failed:
+            print(f"seed {f['seed']}: scenario not made: {f['reason']}")
         if args.record:
             print(f"recording written to {args.record} (open it with: rerun {args.record})")
     return 0
@@ -321,12 +321,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", help="map for --scenario random: built-in name or file")
     p.add_argument("--unknown", type=int, default=3, help="unknown static obstacles (random scenarios)")
     p.add_argument("--moving", type=int, default=2, help="moving obstacles (random scenarios)")
-    p.add_argument("--profile", choices=["paper", "qbot2e"], help="robot profile (default: the scenario's)")
+    p.add_argument("--profile", choices=["paper", "qbot2e"], default=DEFAULT_PROFILE,
+                   help="robot profile: paper = Table 9 (v_max 1.5 m/s, w_max 20 deg/s, radius 0.3 m), "
+                   "qbot2e = the QBot 2e (0.7 m/s, 180 deg/s, radius 0.176 m); default: %(default)s")
     p.add_argument("--runs", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="kinematic", help="kinematic (default), native or mjx (physics)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit per episode (default: from map size)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="DWA config override (repeatable)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="controller or DWA config override (repeatable)")
+    p.add_argument("--global-algo", default=None,
+                   help="global planner instead of GHHO (e.g. anyangle: the exact optimum)")
     p.add_argument("--global-set", action="append", metavar="KEY=VALUE", help="global planner override")
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="shard the episode batch (and the global planner's seeds) over the first N JAX "

@@ -269,8 +269,8 @@ def get_scenario(name: str) -> Scenario:
     """A named scenario (see the module docstring)."""
     if name == "lab":
         sc = builtin_scenario("lab")
-        return _make("lab", sc.grid_map, sc.start, sc.goal, [], [], "qbot2e",
-                     "indoor room with six known 0.5 m boxes (Sec. 4.4), QBot 2e profile")
+        return _make("lab", sc.grid_map, sc.start, sc.goal, [], [], DEFAULT_PROFILE,
+                     "indoor room with six known 0.5 m boxes (Sec. 4.4)")
     if name in SCENARIO_NAMES:
         return _paper50_named(name)
     raise InputError("scenario", name, f"unknown scenario; choose from {list(SCENARIO_NAMES) + ['random']}")

@@ -1,31 +1,27 @@
 """DWA local planner: config validation, world, one control step, the paper's behaviours.
 
-Scenario worlds share one shape (56 x 60 cells of 1 m, one unknown box, one moving obstacle slot) so
-each configuration compiles once for the whole module (``_episode_fn`` is cached by config and
-``max_steps``)."""
+Scenario worlds share one shape (56 x 60 cells of 1 m, one unknown box, one moving obstacle slot)
+so each configuration compiles once for the whole module. Whole episodes run the navigation
+controller in its goal mode (the DWA aimed at the goal) on the kinematic runner."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ghho_jax.dwa import (costs, default_config, dwa_step, episode_metrics, jitted_step,
-                          make_world, run_episode, run_episodes, stack_worlds)
-import importlib
-
-episode_mod = importlib.import_module("ghho_jax.dwa.episode")
+from ghho_jax.dwa import costs, default_config, dwa_step, jitted_step, make_world
+from ghho_jax.dwa import controller as ctl
 from ghho_jax.dwa.world import moving_state
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
+from ghho_jax.nav.runner import run_episodes
 
 H, W = 56, 60
 CY = H // 2
 STEPS = 400
-DATA = Path(__file__).parent / "data"
 
 
 def world_of(occ, **kw):
@@ -52,16 +48,34 @@ def fig7_world():
     return world_of(occ)
 
 
-def run(cfg, world, start, goal, **kw):
-    res, tr = run_episode(cfg, world, start, goal, max_steps=STEPS, **kw)
-    return episode_metrics(res, tr, cfg), tr
+def run(cfg, world, start, goal, steps=STEPS):
+    """One DWA episode towards ``goal`` (the controller's goal mode, never giving up early):
+    a metrics dict and the (T,) traces of the valid steps."""
+    c = ctl.goal_mode(cfg).replace(stuck_time=1e4, progress_time=1e4)
+    start = np.asarray(start, np.float32)
+    route = ctl.stack_routes([ctl.make_route([start[:2], goal])])
+    out = run_episodes(c, world, route, start[None], steps, traces=True)
+    tr = out["traces"]
+    v = tr["valid"][0].astype(bool)
+    t = {k: np.asarray(a[0])[v] for k, a in tr.items()}
+    m = {"reached": bool(out["reached"][0]), "collision": bool(out["collision"][0]),
+         "contact": bool(out["contact"][0]), "min_clearance": float(out["min_clear"][0]),
+         "path_length": float(out["length"][0]), "safe": float(out["min_clear"][0]) >= cfg.radius,
+         "dynamic_weighting_steps": int(t["dynamic_weighting"].sum()),
+         "attraction_steps": int(t["attraction"].sum())}
+    return m, t
+
+
+#: the navigation planners' reading of the paper's "continuous obstacle" (ghho_jax.nav.navigate)
+READING = dict(trap_full_fan=True, trap_ignore_border=True)
 
 
 @pytest.fixture(scope="module")
 def cfgs():
-    return {"trad": default_config(variant="traditional"), "impr": default_config(),
+    return {"trad": default_config(variant="traditional"), "impr": default_config(**READING),
             "sector": default_config(use_dynamic_weighting=False),
-            "noattr": default_config(use_attraction=False)}
+            "noattr": default_config(use_attraction=False, **READING),
+            "literal": default_config()}
 
 
 # --------------------------------------------------------------------------- configuration
@@ -86,7 +100,8 @@ def test_defaults_are_table_8_and_9():
                                  dict(w_max=float("nan")), dict(n_v=1), dict(acc_v=0.01, brake_v=0.01),
                                  dict(acc_w=1e-4, brake_w=1e-4), dict(v_min=2.0),
                                  dict(variant="fancy"), dict(no_such_field=1),
-                                 dict(trap_min_run=99)])
+                                 dict(trap_min_run=99), dict(safety_distance=-0.1),
+                                 dict(moving_reverse="yes")])
 def test_bad_config_raises(bad):
     with pytest.raises(InputError):
         default_config(**bad)
@@ -182,23 +197,6 @@ def test_step_is_vmappable_and_recording_is_static():
         assert info.candidates is None
 
 
-def test_continuity_rule():
-    t, f = True, False
-    hit = jnp.array([f, t, t, t, f, t, t, f])
-    ok, run = costs.continuous_obstacle(hit, jnp.ones(7, bool), 3)
-    assert bool(ok) and int(run) == 3
-    ok, run = costs.continuous_obstacle(hit, jnp.array([t, t, f, t, t, t, t]), 3)   # link broken
-    assert not bool(ok) and int(run) == 2
-    ok, _ = costs.continuous_obstacle(jnp.zeros(8, bool), jnp.ones(7, bool), 1)
-    assert not bool(ok)
-    # concave option: far middle flanked by nearer sides is a pocket, a flat wall is not
-    d_u = jnp.array([5.0, 5.5, 8.0, 8.0, 5.5, 5.0])
-    d_flat = jnp.array([6.0, 5.5, 5.0, 5.0, 5.5, 6.0])
-    h6, c5 = jnp.ones(6, bool), jnp.ones(5, bool)
-    assert bool(costs.continuous_obstacle(h6, c5, 3, d_u, 1.0)[0])
-    assert not bool(costs.continuous_obstacle(h6, c5, 3, d_flat, 1.0)[0])
-
-
 def test_continuous_obstacle_detection_in_a_world():
     cfg = default_config()
     step = jitted_step(cfg)
@@ -219,26 +217,6 @@ def test_continuous_obstacle_detection_in_a_world():
     assert int(i_posts.trap_run) < int(i_wall.trap_run)
 
 
-def test_dynamic_weighting_with_the_target_behind():
-    """A wall ahead, the target behind the robot (and out of sight behind a second wall): the
-    paper's rule flags the wall ahead and turns the heading weight negative, which holds the robot
-    facing the wall; ``trap_target_ahead`` leaves the weights alone there. With the target ahead
-    (beyond the wall) both flag it."""
-    sensed = jnp.zeros((1,), bool)
-    occ = empty()
-    occ[CY - 8:CY + 9, 30] = True                        # the wall ahead, 10 m away
-    occ[CY - 8:CY + 9, 12] = True                        # a wall between the robot and the target
-    w = world_of(occ)
-    state = jnp.array([20.0, CY + 0.5, 0.0, 1.0, 0.0], jnp.float32)
-    behind, ahead = jnp.array([5.0, CY + 0.5]), jnp.array([45.0, CY + 0.5])
-    paper = jitted_step(default_config(trap_target_ahead=False))
-    option = jitted_step(default_config())                   # on among the navigation fixes
-    assert bool(paper(w, state, behind, 0.0, sensed)[2].dynamic_weighting)
-    assert not bool(option(w, state, behind, 0.0, sensed)[2].dynamic_weighting)
-    assert bool(paper(w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
-    assert bool(option(w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
-
-
 # --------------------------------------------------------------------------- the paper's figures
 @pytest.mark.slow
 def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
@@ -247,8 +225,7 @@ def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
     out = {}
     for name in ("trad", "sector", "impr"):
         m, tr = run(cfgs[name], w, start, goal)
-        v = np.asarray(tr.valid)
-        x, y, om = (np.asarray(a)[v] for a in (tr.x, tr.y, tr.w))
+        x, y, om = tr["x"], tr["y"], tr["w"]
         onset = x[np.argmax(np.abs(y - CY) > 0.25)]       # where it leaves the straight line
         before = x < goal[0] - 3.0                         # the avoidance, not the final approach
         out[name] = (m, onset, np.abs(om[before]).max())
@@ -295,182 +272,6 @@ def test_moving_obstacle_crossing(cfgs):
     assert m["min_clearance"] < 5.0
 
 
-def test_episode_resumes_at_t0(cfgs):
-    # the crossing disc of the moving-obstacle test: stopping after 100 steps and resuming from
-    # that state at t0 = 10 s continues the same trajectory (the disc is where it was)
-    w = world_of(empty(), moving=[[25.0, CY - 14.0, 25.0, CY + 14.0, 1.0, 0.5]])
-    ra, ta = run_episode(cfgs["impr"], w, [10.0, CY, 0.0], [40.0, CY], max_steps=STEPS)
-    k = 100
-    state = [float(np.asarray(a)[k - 1]) for a in (ta.x, ta.y, ta.theta, ta.v, ta.w)]
-    t0 = float(np.asarray(ta.t)[k - 1])
-    assert math.isclose(t0, 10.0, abs_tol=1e-3)
-    rb, tb = run_episode(cfgs["impr"], w, state, [40.0, CY], max_steps=STEPS, t0=t0)
-    n = int(rb.steps)
-    assert bool(rb.reached) and n == int(ra.steps) - k
-    np.testing.assert_allclose(np.asarray(tb.x)[:n], np.asarray(ta.x)[k:k + n], atol=1e-4)
-    np.testing.assert_allclose(np.asarray(tb.y)[:n], np.asarray(ta.y)[k:k + n], atol=1e-4)
-    np.testing.assert_allclose(np.asarray(tb.t)[:n], np.asarray(ta.t)[k:k + n], atol=1e-3)
-    assert math.isclose(float(rb.time_to_goal), float(ra.time_to_goal) - t0, abs_tol=1e-3)
-    # starting at t0 = 10 s instead of 0 s is a different scenario moment (the disc has moved)
-    rc, tc = run_episode(cfgs["impr"], w, [10.0, CY, 0.0], [40.0, CY], max_steps=STEPS, t0=10.0)
-    assert not np.allclose(np.asarray(tc.y)[:150], np.asarray(ta.y)[:150], atol=1e-3)
-    with pytest.raises(InputError):
-        run_episode(cfgs["impr"], w, [10.0, CY, 0.0], [40.0, CY], t0=float("nan"))
-
-
-def test_episode_initial_sensed_mask(cfgs):
-    # a box 12 m ahead, beyond the 5 m sensor range: known from the start, the robot reacts
-    # to it earlier than when it must first sense it
-    w = world_of(empty(), unknown_boxes=[[24.0, CY - 1.5, 26.0, CY + 1.5]])
-    start, goal = [12.0, CY, 0.0], [40.0, CY]
-    r0, t0_ = run_episode(cfgs["impr"], w, start, goal, max_steps=STEPS)
-    r1, t1_ = run_episode(cfgs["impr"], w, start, goal, max_steps=STEPS, sensed=np.array([True]))
-    assert bool(r0.reached) and bool(r1.reached) and not bool(r1.collision)
-
-    def onset(tr):
-        v = np.asarray(tr.valid)
-        x, y = np.asarray(tr.x)[v], np.asarray(tr.y)[v]
-        return x[np.argmax(np.abs(y - CY) > 0.25)]
-
-    assert onset(t1_) < onset(t0_) - 1.0
-    with pytest.raises(InputError):
-        run_episode(cfgs["impr"], w, start, goal, sensed=np.array([True, False]))
-    with pytest.raises(InputError):
-        run_episode(cfgs["impr"], w, start, goal, sensed=np.array([1]))
-
-
-def test_unknown_box_is_sensed_and_avoided(cfgs):
-    w = world_of(empty(), unknown_boxes=[[24.0, CY - 1.5, 26.0, CY + 1.5]])
-    m, _ = run(cfgs["impr"], w, [10.0, CY, 0.0], [40.0, CY])
-    assert m["reached"] and not m["collision"] and m["safe"]
-
-
-def test_subgoals_are_followed_in_order(cfgs):
-    # the paper's radius switching (nav_fixes=False): every subgoal is visited in order; with the
-    # default "visible" switching the robot would (intentionally) aim at the visible goal at once
-    w = world_of(empty())
-    faithful = default_config(nav_fixes=False)
-    sub = np.array([[20.0, 38.0], [30.0, 38.0], [0.0, 0.0]])      # third row is padding
-    res, tr = run_episode(faithful, w, [10.0, CY, 0.0], [40.0, CY], subgoals=sub,
-                          n_subgoals=2, max_steps=STEPS)
-    m = episode_metrics(res, tr, faithful)
-    v = np.asarray(tr.valid)
-    assert m["reached"]
-    tgt = np.asarray(tr.target)[v]
-    assert tgt[0] == 0 and tgt[-1] == 2 and np.all(np.diff(tgt) >= 0)
-    assert np.asarray(tr.y)[v].max() > 36.0                  # it went up to the subgoals
-
-
-@pytest.mark.slow
-def test_batched_episodes_match_single(cfgs):
-    w = world_of(empty())
-    starts = np.array([[10.0, CY, 0.0], [12.0, 20.0, 0.5]])
-    goals = np.array([[40.0, CY], [30.0, 40.0]])
-    sub = np.zeros((2, 1, 2))
-    res, tr = run_episodes(cfgs["impr"], w, starts, goals, sub, np.zeros(2, np.int64), STEPS)
-    r1, _ = run_episode(cfgs["impr"], w, starts[1], goals[1], max_steps=STEPS)
-    assert bool(res.reached[1]) == bool(r1.reached)
-    assert math.isclose(float(res.path_length[1]), float(r1.path_length), rel_tol=1e-3)
-    worlds = stack_worlds([w, fig6_world()])
-    resw, _ = run_episodes(cfgs["impr"], worlds, starts, goals, sub, np.zeros(2, np.int64), STEPS)
-    assert np.asarray(resw.reached).all()
-
-
-@pytest.mark.slow
-def test_one_map_obstacle_batch_equals_the_fully_stacked_batch():
-    """stack_obstacles (one known map stored once, the obstacles stacked) runs the same episodes
-    as stack_worlds (every leaf stacked), bit for bit, traced and results-only, and the map's
-    arrays are built once per map; worlds of another map are refused."""
-    from ghho_jax.dwa import stack_obstacles
-    from ghho_jax.dwa.world import world_layout, world_row
-    from ghho_jax.fusion import _run_dwa
-
-    occ = empty()
-    occ[CY - 3:CY + 4, 25] = True
-    ws = [world_of(occ, unknown_boxes=[[30.0, CY - 1.0, 31.0, CY + 1.0]],
-                   moving=[[35.0, 10.0, 35.0, 45.0, 0.5, 0.4]]),
-          world_of(occ, unknown_boxes=[[20.0, 10.0, 22.0, 12.0]]),
-          world_of(occ, moving=[[10.0, 30.0, 40.0, 30.0, 0.6, 0.4]])]
-    assert ws[0].field is ws[1].field and ws[0].field_quad is ws[2].field_quad   # built once
-    full, shared_map = stack_worlds(ws), stack_obstacles(ws)
-    assert (world_layout(full), world_layout(shared_map)) == ("batched", "obstacles")
-    assert shared_map.field.ndim == 2 and shared_map.boxes.shape == (3, 1, 4)
-    np.testing.assert_array_equal(world_row(shared_map, 1).boxes, ws[1].boxes)
-    cfg = default_config("qbot2e")
-    starts = np.array([[5.0, CY + 0.5, 0.0], [5.0, CY - 6.0, 0.3], [50.0, 10.0, 3.0]], np.float32)
-    goals = np.array([[45.0, CY + 0.5], [45.0, CY + 6.0], [20.0, 40.0]], np.float32)
-    sub, n = np.zeros((3, 1, 2), np.float32), np.zeros(3, np.int32)
-    for traces in (True, False):
-        a = _run_dwa(cfg, full, starts, goals, sub, n, 900, traces=traces)
-        b = _run_dwa(cfg, shared_map, starts, goals, sub, n, 900, traces=traces)
-        assert a.keys() == b.keys()
-        for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    assert a["reached"].any() and a["steps"].min() > 50
-    other = empty()
-    other[5, 5] = True
-    with pytest.raises(InputError, match="another known map"):
-        stack_obstacles([ws[0], world_of(other)])
-    with pytest.raises(InputError, match="world"):           # 3 worlds for 2 episodes
-        run_episodes(cfg, shared_map, starts[:2], goals[:2], max_steps=10)
-
-
-# --------------------------------------------------------------------------- bad input
-def test_bad_episode_input_raises_before_compiling(cfgs, monkeypatch):
-    def no_compile(*a, **k):
-        raise AssertionError("compiled before validating")
-
-    monkeypatch.setattr(episode_mod, "_episode_fn", no_compile)
-    occ = empty()
-    occ[CY, 10] = True
-    w = world_of(occ)
-    c = cfgs["impr"]
-    with pytest.raises(InputError):                          # start inside an obstacle
-        run_episode(c, w, [10.5, CY + 0.5, 0.0], [40.0, CY])
-    with pytest.raises(InputError):                          # touching it (radius 0.3 m)
-        run_episode(c, w, [11.2, CY + 0.5, 0.0], [40.0, CY])
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, float("nan"), 0.0], [40.0, CY])
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, 5.0, 0.0], [40.0, float("inf")])
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, 5.0], [40.0, CY])
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, 5.0, 0.0], [40.0, CY], subgoals=[[1.0, 2.0, 3.0]])
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, 5.0, 0.0], [40.0, CY], subgoals=[[1.0, 2.0]], n_subgoals=3)
-    with pytest.raises(InputError):
-        run_episode(c, w, [5.0, 5.0, 0.0], [40.0, CY], max_steps=0)
-    with pytest.raises(InputError):
-        run_episodes(c, w, np.zeros((2, 3)) + 5, np.zeros((3, 2)), max_steps=10)
-
-
-def test_improved_follows_grid_path_key_points_around_obstacles():
-    """The fusion's situation (Sec. 3.2): key points of an 8-connected grid path that hugs block
-    corners next to the map border. The default improved DWA (navigation fixes: visible/passed
-    subgoal switching, border-blind full-fan trap test, turn speed limit) reaches the goal; the
-    faithful configuration is not required to (it fled from the pocket along the border)."""
-    from ghho_jax.metrics import key_points
-
-    occ = np.zeros((20, 30), bool)
-    occ[0:2, 10] = True                 # a block on the border, the path squeezes over it
-    occ[5:20, 18] = True                # a wall with a gap along the bottom
-    occ[0:3, 18] = False
-    occ[3, 18] = True
-    occ[8:12, 24:26] = True
-    w = make_world(GridMap(occ), max_unknown=1, max_moving=1)
-    path = np.array([[0.5, 0.5]] + [[x + 0.5, 0.5] for x in range(1, 9)] + [[9.5, 1.5], [10.5, 2.5],
-                     [11.5, 1.5]] + [[x + 0.5, 1.5] for x in range(12, 21)] + [[21.5, 2.5],
-                     [22.5, 3.5], [23.5, 4.5], [24.5, 5.5], [25.5, 6.5], [26.5, 7.5],
-                     [26.5, 8.5], [26.5, 9.5], [26.5, 10.5], [26.5, 11.5], [26.5, 12.5],
-                     [27.5, 13.5]])
-    kp = key_points(path)[1:]
-    cfg = default_config("qbot2e")
-    res, tr = run_episode(cfg, w, [0.5, 0.5, 0.0], kp[-1], subgoals=kp[:-1], max_steps=900)
-    m = episode_metrics(res, tr, cfg)
-    assert m["reached"] and not m["collision"] and m["safe"], m
-
-
 def test_known_clearance_quad_lookup_equals_sample_field():
     """The one-gather corner-quad lookup (world.field_quad) gives exactly the bilinear
     sample_field values, inside, on the edges and outside the map, with and without the
@@ -495,12 +296,13 @@ def test_known_clearance_quad_lookup_equals_sample_field():
 
 def test_robot_at_the_admissibility_edge_can_still_turn_away():
     """Eq. (19)'s omega bound let a robot ~1 mm from the admissibility boundary turn at only
-    |w| <= sqrt(2 dist b_w) (0.07 rad/s): wedged beside a wall it stalled for good. The navigation
-    fix admissible_omega=False (on with nav_fixes) keeps turning on the spot admissible."""
+    |w| <= sqrt(2 dist b_w) (0.07 rad/s): wedged beside a wall it stalled for good.
+    admissible_omega=False (the navigation planners' setting) keeps turning on the spot
+    admissible."""
     occ = empty()
     occ[CY + 1:CY + 3, 10:30] = True                   # a wall just above the robot
     w = world_of(occ)
-    cfg = default_config("qbot2e")
+    cfg = default_config("qbot2e", admissible_omega=False)
     y = CY + 1 - cfg.radius - 0.002                    # 2 mm of gap below the wall
     state = jnp.array([20.0, y, math.pi / 2, 0.0, 0.0], jnp.float32)  # facing the wall
     sensed = jnp.zeros((1,), bool)
@@ -519,254 +321,60 @@ def test_robot_at_the_admissibility_edge_can_still_turn_away():
     assert np.max(np.abs(w_samples[adm_fixed])) > 0.3       # the whole window
 
 
-def test_subgoal_covered_by_a_sensed_box_is_skipped():
-    from ghho_jax.dwa.episode import advance_subgoal
-
-    box = [[29.0, CY - 1.0, 31.0, CY + 1.0]]             # covers the first subgoal (30, CY)
-    w = world_of(empty(), unknown_boxes=box)
-    subgoals = jnp.array([[30.0, CY], [40.0, CY], [0.0, 0.0]], jnp.float32)
-    goal = jnp.array([50.0, CY], jnp.float32)
-    pose = jnp.array([10.0, CY, 0.0], jnp.float32)
-    k0 = jnp.zeros((), jnp.int32)
-    for fix, sensed, want in ((True, True, 1), (True, False, 0), (False, True, 0)):
-        cfg = default_config("qbot2e", subgoal_skip_blocked=fix, subgoal_switch="radius")
-        k = advance_subgoal(cfg, w, pose, jnp.array([sensed]), subgoals, jnp.asarray(2), goal, k0)
-        assert int(k) == want, (fix, sensed)
-    # the goal itself is never skipped
-    cfg = default_config("qbot2e", subgoal_skip_blocked=True, subgoal_switch="radius")
-    k = advance_subgoal(cfg, w, pose, jnp.array([True]), subgoals, jnp.asarray(0), jnp.array([30.0, CY]), k0)
-    assert int(k) == 0
-
-
-@pytest.mark.slow
-def test_results_only_episodes_equal_traced_ones():
-    """fusion._run_dwa(traces=False) (the speed benchmark's mode: no (B, max_steps) buffers), all
-    episodes at once or two at a time, gives the same per-episode flags and step counts as the
-    traced run, and the traced early-exit
-    batch the same end (step count; position within float32 rounding of another fusion) as the
-    single-episode scan."""
-    from ghho_jax.fusion import _run_dwa
-
+def test_safety_distance_keeps_the_band_and_lets_a_robot_inside_it_leave():
+    """Sec. 3.1.2 (3): with a safety distance a rollout that enters the band of radius + d is
+    inadmissible; a robot already inside the band (pushed there) may turn and back out, never
+    go deeper."""
     occ = empty()
-    occ[CY - 3:CY + 4, 25] = True
+    occ[:, 20] = True
     w = world_of(occ)
-    cfg = default_config("qbot2e")
-    starts = np.array([[5.0, CY + 0.5, 0.0, 0.0, 0.0], [5.0, CY - 6.0, 0.3, 0.0, 0.0],
-                       [50.0, 10.0, 3.0, 0.0, 0.0]], np.float32)
-    goals = np.array([[45.0, CY + 0.5], [45.0, CY + 6.0], [20.0, 40.0]], np.float32)
-    sub, n = np.zeros((3, 1, 2), np.float32), np.zeros(3, np.int32)
-    a = _run_dwa(cfg, w, starts, goals, sub, n, 900)
-    b = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False)
-    # two at a time: the third waits and starts, from its own first step, where one has ended
-    c = _run_dwa(cfg, w, starts, goals, sub, n, 900, traces=False, width=2)
-    assert "x" in a and "x" not in b
-    for k in ("reached", "collision", "stuck", "steps", "path_length", "time_to_goal"):
-        np.testing.assert_array_equal(a[k], b[k])
-        np.testing.assert_array_equal(a[k], c[k])
-    assert a["reached"].any()
-    # the length is the arc length driven (sum |v| dt of the traced steps), the time to goal the
-    # reached episode's steps
-    np.testing.assert_allclose(a["path_length"], (np.abs(a["v"]) * a["valid"]).sum(1) * cfg.dt,
-                               rtol=1e-4)
-    assert np.isnan(a["time_to_goal"][~a["reached"]]).all()
-    np.testing.assert_allclose(a["time_to_goal"][a["reached"]], a["steps"][a["reached"]] * cfg.dt,
-                               rtol=1e-4)
-    res, tr = run_episode(cfg, w, starts[0], goals[0], max_steps=900)
-    last = int(res.steps) - 1
-    assert abs(float(tr.x[last]) - float(a["x"][0, last])) < 1e-2   # float32, other fusion
-    assert int(res.steps) == int(a["steps"][0])
-
-
-def test_moving_margin_keeps_rollouts_farther_from_a_disc():
-    # QBot 2e at 0.7 m/s towards a 0.3 m disc 2.5 m ahead that barely moves: with the disc's
-    # predicted footprint grown by 0.5 m (or by 0.2 m/s of prediction time) the chosen 3 s
-    # rollout passes it farther away
-    w = world_of(empty(), moving=[[12.5, CY, 12.55, CY, 0.01, 0.3]])
-    st = jnp.array([10.0, CY, 0.0, 0.7, 0.0], jnp.float32)
-    goal = jnp.array([20.0, CY], jnp.float32)
-    sensed = jnp.zeros((w.max_unknown,), bool)
-    gap = {}
-    assert default_config("qbot2e").moving_margin == 0.3                # in NAV_FIXES
-    assert default_config("qbot2e").moving_margin_rate == 0.2
-    for label, over in (("none", {"moving_margin": 0.0, "moving_margin_rate": 0.0}),
-                        ("margin", {"moving_margin": 0.5, "moving_margin_rate": 0.0}),
-                        ("rate", {"moving_margin": 0.0, "moving_margin_rate": 0.2})):
-        _, _, info = jitted_step(default_config("qbot2e", **over))(w, st, goal, 0.0, sensed)
-        traj = np.asarray(info.trajectory)[:, :2]
-        gap[label] = float(np.min(np.hypot(*(traj - [12.5, CY]).T)))
-    assert gap["margin"] > gap["none"] + 0.1 and gap["rate"] > gap["none"] + 0.1
-    with pytest.raises(InputError, match="moving_margin"):
-        default_config(moving_margin=-0.1)
-
-
-def test_stalled_subgoal_is_dropped_but_never_the_goal():
-    # subgoal_skip_stalled (a navigation fix): with no progress towards the current subgoal for
-    # longer than the limit, the next target takes over; towards the goal nothing is skipped
-    from ghho_jax.dwa.episode import initial_state, step_fn
-
-    w = world_of(empty())
     goal = jnp.array([40.0, CY], jnp.float32)
-    subs = jnp.array([[20.0, CY + 8.0], [30.0, CY + 8.0]], jnp.float32)
-    assert default_config("qbot2e").subgoal_skip_stalled == 8.0       # in NAV_FIXES
-    cfg = default_config("qbot2e", subgoal_switch="radius")           # no line-of-sight switch
-    start = jnp.array([10.0, CY, 0.0, 0.0, 0.0], jnp.float32)
-
-    steps = {}
-
-    def first_target(config, k, stalled_for):
-        s = initial_state(config, w, start, goal, subs, 2)
-        s = s._replace(k=jnp.int32(k), t=jnp.float32(30.0), t_best=jnp.float32(30.0 - stalled_for))
-        if config not in steps:
-            steps[config] = jax.jit(step_fn(config, w, goal, subs, 2, 10))
-        return int(steps[config](s, 0)[1].target)
-
-    assert first_target(cfg, 0, 5.0) == 0                     # not stalled long enough
-    assert first_target(cfg, 0, 9.0) == 1                     # stalled: the next subgoal
-    assert first_target(cfg, 1, 9.0) == 2                     # the last subgoal: then the goal
-    assert first_target(cfg, 2, 9.0) == 2                     # the goal is never dropped
-    assert first_target(cfg.replace(subgoal_skip_stalled=0.0), 0, 9.0) == 0   # option off
-
-
-def test_orbit_guard_counts_recent_turning_with_hysteresis():
-    # orbit_guard (a navigation fix): the turning of the last ~tau seconds is a leaky integral of
-    # |w| dt; past orbit_guard turns the dynamic weighting is suspended, below half it resumes
-    from ghho_jax.dwa.episode import orbit_guard
-
-    assert default_config("qbot2e").orbit_guard == 1.0                # in NAV_FIXES
-    assert default_config("qbot2e", nav_fixes=False).orbit_guard == 0.0
-    cfg = default_config("qbot2e", orbit_guard=1.0, orbit_guard_tau=10.0)
-    acc, off = jnp.float32(0.0), jnp.zeros((), bool)
-    on_at = off_at = None
-    for i in range(400):                  # 1 rad/s for 20 s, then straight on
-        acc, off = orbit_guard(cfg, acc, off, jnp.float32(1.0 if i < 200 else 0.0))
-        if bool(off) and on_at is None:
-            on_at = (i + 1) * cfg.dt
-        if on_at is not None and not bool(off) and off_at is None:
-            off_at = (i + 1) * cfg.dt
-    # 10 (1 - exp(-t / 10)) = 2 pi at t = 9.9 s; after 20 s it holds 8.65 rad, and
-    # 8.65 exp(-t / 10) = pi 10.1 s after the turning stopped
-    assert 9.0 < on_at < 11.0
-    assert 29.5 < off_at < 31.0
-    # turning back and forth counts too (|w|); off: nothing is accumulated
-    acc, off = orbit_guard(cfg.replace(orbit_guard=0.0), jnp.float32(0.0), jnp.zeros((), bool),
-                           jnp.float32(3.0))
-    assert float(acc) == 0.0 and not bool(off)
-
-
-def test_orbit_guard_suspends_the_dynamic_weighting():
-    # the wall of test_dynamic_weighting_with_the_target_behind, target ahead beyond it: flagged,
-    # unless the step is told that the dynamic weighting is suspended
     sensed = jnp.zeros((1,), bool)
+    far = jnp.array([20.0 - 0.3 - 0.2, CY, 0.0, 0.0, 0.0], jnp.float32)   # 0.2 m of gap, facing it
+    c0 = default_config(admissible_omega=False, record_candidates=True)
+    c1 = c0.replace(safety_distance=0.25)
+    n0 = int(jitted_step(c0)(w, far, goal, 0.0, sensed)[2].n_admissible)
+    i1 = jitted_step(c1)(w, far, goal, 0.0, sensed)[2]
+    assert int(i1.n_admissible) > 0                         # inside the band: turning is allowed
+    assert int(i1.n_admissible) < n0
+    # every admissible rollout keeps at least the clearance it starts with
+    adm = np.asarray(i1.candidate_admissible)
+    ends = np.asarray(i1.candidates)[adm][:, -1, 0]
+    assert np.all(ends <= float(far[0]) + 1e-4)
+
+
+def test_reversed_prediction_of_a_disc_that_turns_back():
+    """A disc moving away from the robot along its sweep: the constant-velocity prediction lets
+    the robot drive into the disc's wake at full speed; with moving_reverse the rollouts also
+    clear the disc's reversed prediction and fewer fast samples are admissible."""
+    w = world_of(empty(), moving=[[26.0, CY - 0.5, 26.0, CY + 6.0, 0.6, 0.4]])
+    state = jnp.array([25.3, CY - 0.5, 0.0, 0.6, 0.0], jnp.float32)
+    goal = jnp.array([40.0, CY - 0.5], jnp.float32)
+    sensed = jnp.zeros((1,), bool)
+    base = default_config("qbot2e", record_candidates=True)
+    t = 0.5            # the disc at (26, CY - 0.2) moving +y, away from the robot's line
+    n_fwd = int(jitted_step(base)(w, state, goal, t, sensed)[2].n_admissible)
+    n_rev = int(jitted_step(base.replace(moving_reverse=True))(w, state, goal, t, sensed)[2].n_admissible)
+    assert n_rev < n_fwd
+
+
+def test_line_of_sight_keeps_the_radius_along_the_segment():
+    """Sec. 3.1.5's test: a segment passing 0.45 m below a block is clear for a 0.3 m robot and not
+    for a 0.5 m one (the 1-Lipschitz bound between consecutive samples); one through the block is
+    never clear; the robot's own position is not tested (a robot at its radius from a wall sees a
+    target away from it)."""
+    from ghho_jax.dwa.planner import line_of_sight
+    from ghho_jax.dwa.world import static_clearance_xy
+
     occ = empty()
-    occ[CY - 8:CY + 9, 30] = True
+    occ[CY + 1:, 30:32] = True
     w = world_of(occ)
-    state = jnp.array([20.0, CY + 0.5, 0.0, 1.0, 0.0], jnp.float32)
-    ahead = jnp.array([45.0, CY + 0.5])
-    step = jitted_step(default_config())
-    assert bool(step(w, state, ahead, 0.0, sensed, True)[2].dynamic_weighting)
-    assert not bool(step(w, state, ahead, 0.0, sensed, False)[2].dynamic_weighting)
-    assert bool(dwa_step(default_config(), w, state, ahead, 0.0, sensed)[2].dynamic_weighting)
-
-
-@pytest.mark.slow
-def test_detour_target_goes_round_a_sensed_wall_and_is_off_by_default():
-    # subgoal_detour (option): a target hidden behind a sensed wall is replaced by the cheapest
-    # cell of a local wavefront within detour_lookahead -- past the wall's end, never through it
-    from ghho_jax.dwa.episode import aim_target, detour_target
-
-    # a 1 m thick wall 6 m long across the line robot -> target, open at its top end
-    w = world_of(empty(), unknown_boxes=[[24.0, CY - 4.0, 25.0, CY + 2.0]])
-    cfg = default_config("qbot2e")
-    assert cfg.subgoal_detour == 0                                     # not in NAV_FIXES
-    det = cfg.replace(subgoal_detour=21)
-    pose = jnp.array([22.5, CY, 0.0], jnp.float32)
-    target = jnp.array([28.0, CY], jnp.float32)
-    sensed = jnp.array([True])
-    p = np.asarray(detour_target(det, w, pose, sensed, target))
-    assert np.hypot(*(p - np.asarray(pose[:2]))) <= det.detour_lookahead + 1e-4
-    assert p[1] > CY + 0.5                                             # up, towards the open end
-    subs = jnp.array([[28.0, CY]], jnp.float32)
-    goal = jnp.array([40.0, CY], jnp.float32)
-    aim = np.asarray(aim_target(det, w, pose, sensed, subs, jnp.asarray(1), goal, jnp.asarray(0)))
-    np.testing.assert_allclose(aim, p, atol=1e-5)                      # hidden: the detour
-    # unsensed wall: the target is in sight, aimed at directly; option off: always the target
-    aim = aim_target(det, w, pose, jnp.array([False]), subs, jnp.asarray(1), goal, jnp.asarray(0))
-    np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
-    aim = aim_target(cfg, w, pose, sensed, subs, jnp.asarray(1), goal, jnp.asarray(0))
-    np.testing.assert_allclose(np.asarray(aim), [28.0, CY])
-    # the recording's replay decides as the episode did: it heads for the detour waypoint too
-    from ghho_jax import replay
-
-    robot = jnp.array([22.5, CY, 0.0, 0.3, 0.0], jnp.float32)
-    rep = replay.replay_states(det, w, robot, robot[None], np.zeros(1), goal, subs, 1,
-                               sensed0=np.array([True]))
-    v, om, _ = dwa_step(det, w, robot, jnp.asarray(p), jnp.float32(0.0), sensed)
-    v0, om0, _ = dwa_step(det, w, robot, target, jnp.float32(0.0), sensed)
-    assert (float(v0), float(om0)) != pytest.approx((float(v), float(om)))
-    np.testing.assert_allclose([rep.v[0], rep.w[0]], [float(v), float(om)], atol=1e-6)
-
-
-def test_regress_heads_for_the_skipped_subgoal_round_a_box():
-    # subgoal_regress (option): target k hidden by a sensed box -> the latest earlier subgoal
-    # in sight and not yet passed; the index k is left alone
-    from ghho_jax.dwa.episode import aim_target
-
-    w = world_of(empty(), unknown_boxes=[[27.0, CY - 2.0, 28.0, CY + 1.0]])
-    cfg = default_config("qbot2e", subgoal_regress=4)
-    pose = jnp.array([20.0, CY, 0.0], jnp.float32)
-    # the route bends round the box's top end: 0 behind the robot, 1 and 2 above the box, 3 past it
-    subs = jnp.array([[18.0, CY], [25.0, CY + 2.0], [27.5, CY + 2.5], [32.0, CY]], jnp.float32)
-    goal = jnp.array([40.0, CY], jnp.float32)
-
-    def aim(k, sensed):
-        return np.asarray(aim_target(cfg, w, pose, jnp.array([sensed]), subs, jnp.asarray(4), goal,
-                                     jnp.asarray(k)))
-
-    np.testing.assert_allclose(aim(3, True), [27.5, CY + 2.5])         # 3 hidden: back to 2
-    np.testing.assert_allclose(aim(3, False), [32.0, CY])              # box not sensed: 3
-    np.testing.assert_allclose(aim(1, True), [25.0, CY + 2.0])         # 1 in sight: itself
-    np.testing.assert_allclose(
-        np.asarray(aim_target(cfg.replace(subgoal_regress=0), w, pose, jnp.array([True]), subs,
-                              jnp.asarray(4), goal, jnp.asarray(3))), [32.0, CY])
-    with pytest.raises(InputError, match="subgoal_detour"):             # one or the other
-        default_config("qbot2e", subgoal_regress=4, subgoal_detour=21)
-
-
-@pytest.mark.slow
-def test_an_episode_does_not_depend_on_its_batch():
-    """A long random paper-50 episode (ghho-dwa's key points of scenario 10975, 3 unknown boxes and
-    2 moving discs) run alone and in a batch of three: the same flags and step count, traced or
-    results-only. Before the episode runners computed every episode at a fixed width on the CPU
-    (``planners.common.EPISODE_CPU_DEVICE_BATCH``), this episode ended 4 steps apart alone and in
-    a batch (at this suite's XLA level and at the default one; docs/scaling.md)."""
-    import json as _json
-
-    from ghho_jax.fusion import _run_dwa, dwa_config, obstacle_slots, world_for
-    from ghho_jax.dwa import stack_obstacles
-    from ghho_jax.dwa.world import world_row
-    from ghho_jax.maps import load_map
-    from ghho_jax.scenarios import random_scenario
-
-    case = _json.loads((DATA / "episode_width_case.json").read_text())
-    gm = load_map(case["map"])
-    eps = case["episodes"]
-    scs = [random_scenario(gm, e["scenario_seed"], n_unknown=case["n_unknown"],
-                           n_moving=case["n_moving"], profile=case["profile"]) for e in eps]
-    world = stack_obstacles([world_for(s, **obstacle_slots(scs)) for s in scs])
-    cfg = dwa_config(scs[0], "ghho-dwa")
-    starts = np.array([e["start"] for e in eps], np.float32)
-    goals = np.array([e["goal"] for e in eps], np.float32)
-    # the subgoals (the key points without the goal) padded as in the 1000-scenario suite this
-    # episode came from (its program's shapes)
-    sub = np.zeros((len(eps), case["subgoal_width"], 2), np.float32)
-    n = np.array([len(e["subgoals"]) for e in eps], np.int32)
-    for i, e in enumerate(eps):
-        sub[i, :n[i]] = e["subgoals"]
-    ms = case["max_steps"]
-    for traces in (True, False):
-        together = _run_dwa(cfg, world, starts, goals, sub, n, ms, traces=traces)
-        alone = _run_dwa(cfg, world_row(world, np.array([0])), starts[:1], goals[:1], sub[:1],
-                         n[:1], ms, traces=traces)
-        assert int(together["steps"][0]) > 3000           # long enough to drift apart
-        for k in ("reached", "collision", "stuck", "steps"):
-            assert alone[k][0] == together[k][0], (traces, k, alone[k][0], together[k][0])
+    cfg = default_config()
+    dist = lambda x, y: static_clearance_xy(w, x, y, jnp.zeros((1,), bool))  # noqa: E731
+    a = jnp.array([28.0, CY + 1 - 0.45], jnp.float32)
+    b = jnp.array([34.0, CY + 1 - 0.45], jnp.float32)
+    assert bool(line_of_sight(cfg, w, a, b, dist))
+    assert not bool(line_of_sight(cfg.replace(radius=0.5), w, a, b, dist))
+    assert not bool(line_of_sight(cfg, w, a, jnp.array([31.0, CY + 3.0], jnp.float32), dist))
+    at_wall = jnp.array([29.7, CY + 3.0], jnp.float32)               # 0.3 m from the block's side
+    assert bool(line_of_sight(cfg, w, at_wall, jnp.array([20.0, CY + 3.0], jnp.float32), dist))

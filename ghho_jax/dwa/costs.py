@@ -33,13 +33,12 @@ Raw terms (per candidate; rollout end pose ``p_T, theta_T``)
 * ``attraction``: ``d_ref - |goal - p_T|`` with ``d_ref = d_target + v_max T`` (>= 0): how close
   the rollout ends to the (sub)goal.
 
-Normalisation (``config.normalise``)
-------------------------------------
-``"sum"`` (default, classic DWA): ``x_i / sum_j x_j`` over admissible samples (0 if the sum is 0).
-``"minmax"``: ``(x_i - min) / (max - min)``. The **sector** term is the exception: it is divided by
-its largest possible sum ``N_adm * k`` (``"sum"``) or by ``k`` (``"minmax"``), not by its actual
-sum, so that it keeps the Gaussian's distance scale: sum-normalising would blow a 1e-6 repulsion
-from an obstacle 20 m away up to full strength.
+Normalisation
+-------------
+Classic DWA: ``x_i / sum_j x_j`` over the admissible samples (0 if the sum is 0). The **sector**
+term is divided by its largest possible sum ``N_adm * k`` instead of its actual sum, so that it
+keeps the Gaussian's distance scale: sum-normalising would blow a 1e-6 repulsion from an obstacle
+20 m away up to full strength.
 
 Continuous obstacles (dynamic weighting, Sec. 3.1.4)
 ----------------------------------------------------
@@ -47,14 +46,11 @@ Continuous obstacles (dynamic weighting, Sec. 3.1.4)
 half-angle ``max(|w_c| tau / 2, trap_min_half_angle)``, radius ``d_target`` capped by
 ``trap_max_range``). Two neighbouring rays are *connected* when both hit within the radius and the
 midpoint of their two hit points has clearance below ``max(radius, trap_connect_ratio * chord)``
-(chord = distance between the hit points; ratio 0.4): the midpoint of a chord along one straight
-wall has clearance 0, across a right-angle inner corner at most ~0.35 chord, but across the gap
-between two separate obstacles ~0.5 chord (and then the robot fits through when that is > radius). An obstacle is **continuous** when a run of at least ``trap_min_run``
-consecutive rays is pairwise connected (so a wall or the inside of a U counts, two posts with a gap
-the robot fits through do not) and -- with the ``trap_concave`` option (off by default) -- the run is *concave*: some
-ray of it reaches at least ``trap_depth`` farther than a ray on each side of it. That is the
-geometry of a local optimum (a pocket the heading term pulls the robot into); a flat or convex wall
-is handled by the ordinary terms, and flagging it too made the robot flee from every wall.
+(ratio 0.4): the midpoint of a chord along one straight wall has clearance 0, across a right-angle
+inner corner at most ~0.35 chord, across the gap between two separate obstacles ~0.5 chord. An
+obstacle is **continuous** when a run of at least ``trap_min_run`` consecutive rays is pairwise
+connected (so a wall or the inside of a U counts, two posts with a gap the robot fits through do
+not); ``trap_full_fan`` (the planner) asks the run to span the whole fan.
 """
 from __future__ import annotations
 
@@ -162,21 +158,15 @@ RAW = {"heading": heading, "clearance": clearance, "velocity": velocity, "sector
 
 
 # --------------------------------------------------------------------------- normalisation
-def normalise(x: Any, mask: Any, mode: str) -> Any:
-    """Normalise a term over the admissible samples ``mask`` (see the module docstring)."""
-    if mode == "sum":
-        total = jnp.sum(jnp.where(mask, x, 0.0))
-        return jnp.where(total > 0, x / jnp.where(total > 0, total, 1.0), 0.0)
-    lo = jnp.min(jnp.where(mask, x, jnp.inf))
-    hi = jnp.max(jnp.where(mask, x, -jnp.inf))
-    span = hi - lo
-    return jnp.where(span > 1e-12, (x - lo) / jnp.where(span > 1e-12, span, 1.0), 0.0)
+def normalise(x: Any, mask: Any) -> Any:
+    """``x_i / sum`` over the admissible samples ``mask`` (0 where the sum is 0)."""
+    total = jnp.sum(jnp.where(mask, x, 0.0))
+    return jnp.where(total > 0, x / jnp.where(total > 0, total, 1.0), 0.0)
 
 
-def normalise_sector(x: Any, mask: Any, mode: str, k: float) -> Any:
-    if mode == "sum":
-        return x / (jnp.maximum(jnp.sum(mask), 1) * k)
-    return x / k
+def normalise_sector(x: Any, mask: Any, k: float) -> Any:
+    """The sector term over its largest possible sum (module docstring)."""
+    return x / (jnp.maximum(jnp.sum(mask), 1) * k)
 
 
 def active_terms(cfg: Any) -> tuple[str, ...]:
@@ -199,10 +189,10 @@ def evaluate(c: Candidates, ctx: Context, cfg: Any, weights: dict[str, Any]
     for name in active_terms(cfg):
         r = RAW[name](c, ctx, cfg)
         if name == "sector":
-            n = normalise_sector(r, c.admissible, cfg.normalise, cfg.sector_k)
+            n = normalise_sector(r, c.admissible, cfg.sector_k)
             score = score - weights[name] * n
         else:
-            n = normalise(r, c.admissible, cfg.normalise)
+            n = normalise(r, c.admissible)
             score = score + weights[name] * n
         raw[name], norm[name] = r, n
     return jnp.where(c.admissible, score, -jnp.inf), norm, raw
@@ -219,33 +209,12 @@ def longest_run(mask: Any) -> Any:
     return best
 
 
-def continuous_obstacle(hit: Any, connected: Any, min_run: int, dist: Any = None,
-                        depth: float | None = None) -> tuple[Any, Any]:
-    """Continuity test of Sec. 3.1.4 on the rays of the current fan.
-
-    ``hit`` (R,): rays that hit within the fan radius; ``connected`` (R-1,): neighbouring hit points
-    joined (see the module docstring). A *run* is a maximal chain of consecutive connected hits (a
-    lone hit is a run of 1). Without ``depth``: continuous iff the longest run has at least
-    ``min_run`` rays. With ``depth`` (the ``trap_concave`` option, default): the run must also be
-    **concave**, i.e. contain rays ``i < j < k`` with ``dist[j] > dist[i] + depth`` and
-    ``dist[j] > dist[k] + depth`` -- a pocket, whose far middle is flanked by nearer sides (a U or a
-    corner seen from the inside), not a flat or convex wall, whose middle is nearest. Returns
-    ``(continuous, longest run length)``."""
-    r = hit.shape[0]
+def continuous_obstacle(hit: Any, connected: Any, min_run: int) -> tuple[Any, Any]:
+    """Continuity test of Sec. 3.1.4 on the rays of the current fan: ``hit`` (R,) rays that hit
+    within the fan radius, ``connected`` (R-1,) neighbouring hit points joined (module
+    docstring). A *run* is a maximal chain of consecutive connected hits (a lone hit is a run of
+    1); continuous iff the longest run has at least ``min_run`` rays. Returns ``(continuous,
+    longest run length)``."""
     link = connected & hit[:-1] & hit[1:]
     run = jnp.where(jnp.any(hit), longest_run(link) + 1, 0)
-    ok = run >= min_run
-    if depth is None:
-        return ok, run
-    # run id of every ray: rays i, j share a run iff both hit and every link between them holds
-    breaks = jnp.concatenate([jnp.ones((1,), jnp.int32), (~link).astype(jnp.int32)])
-    rid = jnp.cumsum(breaks)
-    idx = jnp.arange(r)
-    same = (rid[:, None] == rid[None, :]) & hit[:, None] & hit[None, :]
-    # length of each ray's run
-    run_len = jnp.sum(same, axis=1)
-    deep = dist[None, :] > dist[:, None] + depth          # [i, j]: ray j deeper than ray i
-    left = jnp.any(same & deep & (idx[:, None] < idx[None, :]), axis=0)    # some i < j
-    right = jnp.any(same & deep & (idx[:, None] > idx[None, :]), axis=0)   # some k > j
-    concave = jnp.any(left & right & hit & (run_len >= min_run))
-    return concave, run
+    return run >= min_run, run

@@ -408,7 +408,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         chord = jnp.sqrt((hx[1:] - hx[:-1]) ** 2 + (hy[1:] - hy[:-1]) ** 2)
         connected = dist_now(mx, my) < jnp.maximum(cfg.radius, cfg.trap_connect_ratio * chord)
         trapped, trap_run = costs.continuous_obstacle(
-            thit, connected, cfg.trap_min_run, td, cfg.trap_depth if cfg.trap_concave else None)
+            thit, connected, cfg.trap_min_run)
         if cfg.trap_full_fan:
             # navigation fix: continuous only when one connected run spans the whole fan (no way
             # around it inside the fan); a block narrower than the fan is left to the rollouts
@@ -423,10 +423,6 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         los = jnp.zeros((), bool)
     attract = los if cfg.use_attraction else jnp.zeros((), bool)
     dyn = trapped & ~attract & trap_allowed
-    if cfg.trap_target_ahead:
-        # the fan's axis is the heading: with the target behind, the "continuous obstacle" is not
-        # between robot and target, and a negative heading weight would hold the robot facing it
-        dyn = dyn & (target_err < 0.5 * jnp.pi)
     weights = {"heading": jnp.where(dyn, cfg.trap_weight, cfg.alpha), "clearance": cfg.beta,
                "velocity": cfg.gamma, "sector": cfg.epsilon,
                "attraction": jnp.where(attract, cfg.attraction_weight, 0.0)}

@@ -74,7 +74,7 @@ def controller_config(planner: str, profile: str = DEFAULT_PROFILE,
     check_planner(planner)
     variant = "traditional" if planner == "dwa" else "improved"
     extra = dict(ROBOT_SAFETY, **(CONTINUITY if variant == "improved" else {}))
-    dwa = default_config(profile=profile, variant=variant, nav_fixes=False, **extra)
+    dwa = default_config(profile=profile, variant=variant, **extra)
     mode = {"dwa": ctl.goal_mode, "ghho-dwa": ctl.paper_mode,
             "ghho-dwa-replan": ctl.practical_mode}.get(planner, ctl.paper_mode)
     cfg = mode(dwa)

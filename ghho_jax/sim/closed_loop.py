@@ -3,8 +3,8 @@
 A *controller* is a pure function ``controller(obs, cstate) -> (action, cstate)`` on a batch:
 ``obs`` is an :class:`Observation` (pose and velocity read from the physics, time, goal, obstacle
 slot centres), ``action`` is ``[B, 2]`` (v, omega) and ``cstate`` whatever the controller carries
-(``None`` for a stateless one). :class:`DWAController` wraps :func:`ghho_jax.dwa.dwa_step` (vmapped
-over the batch, subgoal switching and the sensed-box mask in ``cstate``);
+(``None`` for a stateless one). :class:`DWAController` wraps the navigation controller
+(:func:`ghho_jax.dwa.controller.control`, vmapped over the batch; its state in ``cstate``);
 :func:`go_to_goal_controller` is a plain proportional controller for tests.
 
 * :func:`run_native` - Python loop over control periods; the controller is jitted once and called
@@ -76,36 +76,33 @@ def go_to_goal_controller(k_v: float = 0.8, k_w: float = 2.5, v_max: float = 0.5
     return controller
 
 
-class DWAState(NamedTuple):
-    k: Any        # [B] index of the current target (n_subgoals = the goal)
-    sensed: Any   # [B, U] bool
-    turn: Any     # [B] recent turning (rad), the orbit_guard navigation fix (dwa.episode)
-    trap_off: Any  # [B] bool: the dynamic weighting suspended by it
-
-
 class DWAController:
-    """:func:`ghho_jax.dwa.dwa_step` as a batched controller on the physics state.
+    """The navigation controller (:func:`ghho_jax.dwa.controller.control`, vmapped) as a batched
+    closed-loop controller on the physics state.
 
-    The DWA's world is built per scenario: the known map, the scenario's static obstacles as
-    unknown boxes (the DWA discovers them with its sensor model) and its moving obstacles with
-    the same motion law as the physics slots. ``subgoals`` ([B, S, 2] m, e.g. GHHO key points)
-    with ``n_subgoals`` ([B]) are followed in order, then the goal (switch radius
-    ``config.subgoal_radius``). The robot state handed to the DWA is the physics pose and the
-    physics velocity (v, omega)."""
+    ``config`` a :class:`~ghho_jax.dwa.controller.ControllerConfig`. The DWA's world is built per
+    scenario: the known map, the scenario's static obstacles as unknown boxes (discovered by the
+    sensor model) and its moving obstacles with the same motion law as the physics slots.
+    ``routes`` (one polyline in metres per scenario, start first; default: start -> goal) are
+    what the controller follows. ``cstate`` is the batched
+    :class:`~ghho_jax.dwa.controller.CtrlState`; no replanning here (``config.replan`` off)."""
 
-    def __init__(self, config: Any, scenarios: Sequence[Scenario], subgoals: Any = None,
-                 n_subgoals: Any = None, max_obstacles: int | None = None):
-        import jax.numpy as jnp
-
-        from ghho_jax.dwa import make_world, stack_worlds
+    def __init__(self, config: Any, scenarios: Sequence[Scenario], routes: Any = None,
+                 max_obstacles: int | None = None):
+        from ghho_jax.dwa import controller as ctl
+        from ghho_jax.dwa.world import make_world, stack_worlds
 
         scenarios = list(scenarios)
         if not scenarios:
             raise InputError("scenarios", scenarios, "need at least one scenario")
+        if not isinstance(config, ctl.ControllerConfig):
+            raise InputError("config", type(config).__name__, "must be a ControllerConfig")
+        if config.replan:
+            raise InputError("config.replan", True, "the closed loop has no replanner")
         self.config = config
         b = len(scenarios)
         n_obs = max(len(s.obstacles) for s in scenarios)
-        n_pad = n_obs if max_obstacles is None else int(max_obstacles)
+        n_pad = max(n_obs if max_obstacles is None else int(max_obstacles), 1)
         worlds = []
         for sc in scenarios:
             boxes, moving = [], []
@@ -122,55 +119,35 @@ class DWAController:
                                      np.asarray(moving).reshape(-1, 9), max_unknown=n_pad,
                                      max_moving=n_pad))
         self.world = stack_worlds(worlds)
-        if subgoals is None:
-            subgoals = np.zeros((b, 1, 2))
-            n_subgoals = np.zeros(b, np.int32)
-        subgoals = np.asarray(subgoals, dtype=np.float32)
-        if subgoals.ndim != 3 or subgoals.shape[0] != b or subgoals.shape[2] != 2:
-            raise InputError("subgoals.shape", subgoals.shape, f"must be [{b}, S, 2]")
-        if n_subgoals is None:
-            n_subgoals = np.full(b, subgoals.shape[1], np.int32)
-        n_subgoals = np.asarray(n_subgoals, dtype=np.int32).reshape(-1)
-        if n_subgoals.shape != (b,) or np.any(n_subgoals < 0) or np.any(
-                n_subgoals > subgoals.shape[1]):
-            raise InputError("n_subgoals", n_subgoals.tolist(), f"must be [{b}] in [0, S]")
-        self.subgoals = jnp.asarray(subgoals)
-        self.n_subgoals = jnp.asarray(n_subgoals)
+        if routes is None:
+            routes = [np.array([sc.start[:2], sc.goal]) for sc in scenarios]
+        if len(routes) != b:
+            raise InputError("routes", len(routes), f"need one route per scenario ({b})")
+        self.routes = ctl.stack_routes([ctl.make_route(r) for r in routes])
+        self.starts = np.array([sc.start for sc in scenarios], np.float32)
         self.batch = b
+        self._ctl = ctl
 
-    def init(self) -> DWAState:
-        import jax.numpy as jnp
+    def init(self) -> Any:
+        import jax
 
-        return DWAState(k=jnp.zeros(self.batch, jnp.int32),
-                        sensed=jnp.zeros(self.world.box_valid.shape, bool),
-                        turn=jnp.zeros(self.batch, jnp.float32),
-                        trap_off=jnp.zeros(self.batch, bool))
+        ctl = self._ctl
+        return jax.vmap(lambda w, r, p: ctl.initial_state(self.config, w, r, p, 0.0))(
+            self.world, self.routes, self.starts)
 
-    def __call__(self, obs: Observation, cstate: DWAState):
+    def __call__(self, obs: Observation, cstate: Any):
         import jax
         import jax.numpy as jnp
 
-        from ghho_jax.dwa.episode import advance_subgoal, aim_target, orbit_guard
-        from ghho_jax.dwa.planner import dwa_step
-        from ghho_jax.dwa.world import sense
+        ctl = self._ctl
 
-        cfg = self.config
+        def one(world, route, st, pose, vel, t):
+            st, cmd, _ = ctl.control(self.config, world, route, st, pose, vel, t)
+            return cmd, st
 
-        def one(world, pose, vel, t, goal, subs, n_sub, k, sensed, turn, trap_off):
-            pose = pose.astype(jnp.float32)
-            sensed = sense(world, pose, sensed, cfg.sensor_range, cfg.sensor_fov)
-            # the episode's switching rule (radius, or visible/passed: DWAConfig.subgoal_switch)
-            k = advance_subgoal(cfg, world, pose, sensed, subs, n_sub, goal, k)
-            robot = jnp.concatenate([pose, vel.astype(jnp.float32)])
-            aim = aim_target(cfg, world, pose, sensed, subs, n_sub, goal, k)
-            turn, trap_off = orbit_guard(cfg, turn, trap_off, robot[4])
-            v, w, _ = dwa_step(cfg, world, robot, aim, t.astype(jnp.float32), sensed, ~trap_off)
-            return jnp.stack([v, w]), k, sensed, turn, trap_off
-
-        act, k, sensed, turn, trap_off = jax.vmap(one)(
-            self.world, obs.pose, obs.vel, obs.t, obs.goal, self.subgoals, self.n_subgoals,
-            cstate.k, cstate.sensed, cstate.turn, cstate.trap_off)
-        return act, DWAState(k=k, sensed=sensed, turn=turn, trap_off=trap_off)
+        act, cstate = jax.vmap(one)(self.world, self.routes, cstate, obs.pose.astype(jnp.float32),
+                                    obs.vel.astype(jnp.float32), obs.t.astype(jnp.float32))
+        return act, cstate
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,105 @@
+"""Navigation (ghho_jax.nav): doors, replanning, the runner's invariants, replay, bad input.
+
+Worlds: two rooms of a 6 x 4 m floor on 0.1 m cells split by a wall with doors, the QBot 2e
+(radius 0.176 m). The global plans come from the exact any-angle planner (``global_algo``) so that
+the tests are about the controller, not the global search."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ghho_jax.errors import InputError
+from ghho_jax.maps import GridMap
+from ghho_jax.nav import replay
+from ghho_jax.nav.navigate import controller_config, navigate
+from ghho_jax.scenarios import Scenario
+
+RES = 0.1
+H, W = 40, 60
+
+
+def rooms(doors, boxes=(), moving=()):
+    """A wall at x = 3.0-3.2 m with the given doors (bottom y in m, width in m)."""
+    occ = np.zeros((H, W), bool)
+    occ[:, 30:32] = True
+    for y0, width in doors:
+        occ[int(round(y0 / RES)):int(round((y0 + width) / RES)), 30:32] = False
+    gm = GridMap(occ, RES, name="rooms")
+    return Scenario("rooms", gm, (8, 20), (52, 20), np.asarray(boxes, int).reshape(-1, 4),
+                    np.asarray(moving, float).reshape(-1, 7), "qbot2e")
+
+
+def test_a_door_two_radii_and_0_3_m_wide_is_crossed():
+    r = 0.176
+    width = 2 * r + 0.3                                  # 0.652 m: 7 cells
+    sc = rooms([(1.65, 0.7)])
+    assert width <= 0.7
+    for planner in ("ghho-dwa-replan", "ghho-dwa"):
+        res = navigate(sc, planner, [0], global_algo="anyangle")
+        e = res.episodes[0]
+        assert e["reached"] and not e["collision"], (planner, e)
+        assert e["gap"] > 0.0
+        x = res.traces["x"][0][res.traces["valid"][0]]
+        assert x.min() < 3.0 < x.max()                   # it went through the wall's line
+
+
+def test_replanning_finds_the_other_door_when_the_planned_one_is_closed():
+    """Door 1 (on the straight line) is closed by an unknown box; ghho-dwa-replan senses it,
+    replans on what it knows and goes through door 2; the paper's ghho-dwa cannot."""
+    sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]])
+    res = navigate(sc, "ghho-dwa-replan", [0], global_algo="anyangle")
+    e = res.episodes[0]
+    assert e["reached"] and not e["collision"] and e["replans"] >= 1, e
+    v = res.traces["valid"][0]
+    x, y = res.traces["x"][0][v], res.traces["y"][0][v]
+    cross = np.argmin(np.abs(x - 3.1))
+    assert y[cross] < 1.0                                # through door 2 (y 0.3-1.0 m)
+    assert res.route_logs[0] and res.route_logs[0][0][1] is not None
+    paper = navigate(sc, "ghho-dwa", [0], global_algo="anyangle").episodes[0]
+    assert not paper["reached"]
+
+
+def test_no_way_left_when_the_only_door_is_closed():
+    sc = rooms([(1.65, 0.7)], boxes=[[29, 16, 33, 24]])
+    res = navigate(sc, "ghho-dwa-replan", [0], global_algo="anyangle")
+    e = res.episodes[0]
+    assert e["failure"] == "no way left" and e["way"] is False and not e["reached"]
+
+
+def test_results_only_run_equals_the_traced_run_and_a_batch_equals_its_episodes():
+    sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]],
+               moving=[[40, 5, 40, 35, 0.3, 0.25, 0.0]])
+    other = dataclasses.replace(sc, goal=(52, 35), name="rooms-2")
+    both = navigate([sc, other], "ghho-dwa-replan", [0, 1], global_algo="anyangle", traces=False)
+    alone = navigate(sc, "ghho-dwa-replan", [0], global_algo="anyangle", traces=True)
+    keys = ("reached", "collision", "failure", "steps", "replans", "time_s", "length")
+    assert {k: both.episodes[0][k] for k in keys} == {k: alone.episodes[0][k] for k in keys}
+    assert both.traces is None and alone.traces is not None
+    assert int(alone.traces["valid"][0].sum()) == alone.episodes[0]["steps"]
+
+
+def test_replay_reproduces_every_decision_through_a_replan():
+    sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]])
+    res = navigate(sc, "ghho-dwa-replan", [0], global_algo="anyangle")
+    rep = replay.replay(res, 0)
+    v = res.traces["valid"][0]
+    assert len(rep.v) == int(v.sum()) + 1
+    assert replay.agreement(rep, res.traces["v"][0][v], res.traces["w"][0][v]) == 1.0
+    assert rep.candidates.shape[-1] == 2 and rep.sector is not None
+    logs = replay.episode_logs(res, candidates=True)
+    assert logs[0].n_steps == len(rep.v) and logs[0].candidates is not None
+
+
+def test_bad_input_names_the_field():
+    sc = rooms([(1.65, 0.7)])
+    for kwargs, field in ((dict(planner="magic"), "planner"), (dict(backend="cuda"), "backend"),
+                          (dict(overrides={"nope": 1}), "override"),
+                          (dict(profile="tank"), "profile"), (dict(seeds=[-1]), "seed")):
+        args = dict(planner="ghho-dwa-replan", seeds=[0])
+        args.update(kwargs)
+        with pytest.raises(InputError, match=field):
+            navigate(sc, args.pop("planner"), args.pop("seeds"), **args)
+    with pytest.raises(InputError, match="planner"):
+        controller_config("fast")
