@@ -239,14 +239,25 @@ def cmd_navigate(args: argparse.Namespace) -> int:
     return 0
 
 
-EVAL_SCRIPTS = {"global": "global_tables.py", "navigation": "navigation_tables.py",
-                "physics": "physics_tables.py"}
+#: ``ghho-dwa eval WHAT``: the script in ``eval/`` and its arguments (full, quick)
+EVAL_SCRIPTS = {
+    "global": ("global_tables.py", [], ["--quick"]),
+    "navigation": ("nav_suites.py",
+                   ["random", "--maps", "paper-50", "tests/data/random-32-32-10.map",
+                    "tests/data/warehouse-10-20-10-2-1.map", "tests/data/room-32-32-4.map",
+                    "tests/data/maze-32-32-4.map", "--n", "1000", "--profile", "qbot2e"],
+                   ["random", "--maps", "paper-50", "--n", "4", "--profile", "qbot2e",
+                    "--planners", "ghho-dwa-replan"]),
+    "physics": ("nav_suites.py", ["named", "--seeds", "20", "--backend", "native"],
+                ["named", "--seeds", "1", "--scenarios", "unknown-1", "--backend", "native",
+                 "--planners", "ghho-dwa-replan"]),
+}
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    """Run the evaluation scripts in ``eval/`` (they write CSV, markdown, PNG and run.json under
-    ``results/``). ``--devices N`` is checked here and passed on as the scripts' own ``--devices N``
-    (their batched planner seeds and kinematic episodes go over the first N JAX devices)."""
+    """Run the evaluation scripts in ``eval/`` (they write JSON, CSV, markdown and PNG under
+    ``results/``). ``--devices N`` is checked here and passed on as the scripts' own
+    ``--devices N``."""
     import runpy
     from pathlib import Path
 
@@ -260,17 +271,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise InputError("--devices", args.devices, err.why) from None
     root = Path(__file__).resolve().parents[1] / "eval"
     names = list(EVAL_SCRIPTS) if args.what == "all" else [args.what]
-    scripts = {}
     for name in names:  # every script checked before the first (long) one starts
-        script = root / EVAL_SCRIPTS[name]
+        script = root / EVAL_SCRIPTS[name][0]
         if not script.exists():
             raise InputError("eval", name, f"script {script} not found (eval/ ships with the source tree)")
-        if devices is not None and '"--devices"' not in script.read_text():
-            raise InputError("--devices", devices, f"eval/{script.name} does not take --devices yet")
-        scripts[name] = script
     for name in tqdm(names, desc="eval", unit="table set", disable=len(names) == 1):
-        script = scripts[name]
-        argv = ([str(script)] + (["--quick"] if args.quick else [])
+        script_name, full, quick = EVAL_SCRIPTS[name]
+        script = root / script_name
+        argv = ([str(script)] + (quick if args.quick else full)
                 + (["--devices", str(devices)] if devices is not None else []))
         old_argv = sys.argv
         try:

@@ -12,29 +12,30 @@ from ghho_jax.errors import InputError
 
 @pytest.mark.slow
 def test_demo_quick_writes_everything(tmp_path, capsys):
-    from ghho_jax.fusion_physics import check_physics_backend
+    from ghho_jax.sim import default_backend
 
     out = tmp_path / "nested" / "demo"          # a missing folder is created
     payload = run_demo(out_dir=out, quick=True)
     for name in ("metrics.json", "path.png", "profiles.png", "demo.rrd"):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "metrics.json").read_text())
-    default = check_physics_backend(None)           # native on a CPU, mjx with a GPU
-    assert data["backend"] == default
+    default = default_backend()                  # native on a CPU, mjx with a GPU
+    assert data["backend"] == default and data["profile"] == "paper"
     assert [(r["planner"], r["backend"]) for r in data["rows"]] == [
-        ("ghho-dwa", default), ("dwa", default), ("ghho-dwa", "kinematic"), ("ghho", "kinematic")]
-    assert all("physics_model" in r for r in data["rows"][:2])
+        ("ghho-dwa-replan", default), ("dwa", default), ("ghho-dwa-replan", "kinematic"),
+        ("ghho-dwa", "kinematic"), ("ghho", "kinematic")]
+    assert all("physics" in r["note"] for r in data["rows"][:2])
     assert data["versions"]["jax"] and data["scenario"]["name"] == "dynamic-1"
     assert data["optimum_m"] > 0
-    # the recording: the physics ghho-dwa episode with the replayed DWA decisions
+    # the recording: the physics ghho-dwa-replan episode with the replayed decisions
     rep = data["replay"]
-    assert rep["compared_with"] == ["v_cmd", "w_cmd"] and rep["agreement"] >= 0.95, rep
+    assert rep["compared_with"] == ["v_cmd", "w_cmd"] and rep["agreement"] == 1.0, rep
     assert rep["rrd_bytes"] == (out / "demo.rrd").stat().st_size
     from ghho_jax.record import read_summary
 
     summary = read_summary(out / "demo.rrd")
     steps = summary["/plots/v"]["step"]
-    assert steps == rep["rows"] == data["rows"][0]["steps"]
+    assert steps == rep["rows"] == data["rows"][0]["steps"] + 1
     for ent in ("/world/dwa/candidates", "/world/dwa/chosen", "/world/dwa/sector",
                 "/plots/cost/heading"):
         assert summary[ent]["step"] == steps, ent

@@ -56,17 +56,17 @@ def test_02_dwa(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_03_fusion_physics(tmp_path, monkeypatch):
+def test_03_navigation(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     pytest.importorskip("rerun")
-    _execute("03_fusion_physics.ipynb", tmp_path, monkeypatch)
+    _execute("03_navigation.ipynb", tmp_path, monkeypatch)
 
 
 def test_notebooks_present_and_clean():
     """Fast check (not slow): the three notebooks exist, parse, and carry no outputs."""
     nbformat = pytest.importorskip("nbformat")
     names = sorted(p.name for p in NOTEBOOKS.glob("*.ipynb"))
-    assert names == ["01_global_planning.ipynb", "02_dwa.ipynb", "03_fusion_physics.ipynb"]
+    assert names == ["01_global_planning.ipynb", "02_dwa.ipynb", "03_navigation.ipynb"]
     for name in names:
         nb = nbformat.read(NOTEBOOKS / name, as_version=4)
         nbformat.validate(nb)

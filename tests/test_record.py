@@ -10,7 +10,7 @@ import pytest
 
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.record import EpisodeLog, episode_log_from_traces
+from ghho_jax.record import EpisodeLog
 
 rr = pytest.importorskip("rerun")
 from ghho_jax.record import read_summary, record_batch, record_episode  # noqa: E402
@@ -199,35 +199,10 @@ def test_episode_log_validation(over, field):
     assert err.value.field == field
 
 
-def test_episode_log_from_traces():
-    from ghho_jax.dwa.episode import EpisodeResult, Traces
-    from ghho_jax.dwa.world import make_world
-
-    gm = GridMap(np.zeros((10, 10), bool))
-    world = make_world(gm, unknown_boxes=[[3, 3, 4, 5]], moving=[[1, 8, 8, 8, 1.0, 0.3]])
-    B, S = 2, 6
-    valid = np.zeros((B, S), bool)
-    valid[0, :4] = True
-    valid[1, :] = True
-    z = np.zeros((B, S))
-    t = np.tile(np.arange(1, S + 1) * 0.5, (B, 1))
-    tr = Traces(x=z + 1, y=z + 2, theta=z, v=z + 0.5, w=z, t=t, valid=valid, clearance=z + 1,
-                dynamic_weighting=valid, attraction=valid, target=z.astype(int))
-    res = EpisodeResult(*[np.zeros(B)] * len(EpisodeResult._fields))
-    log = episode_log_from_traces(gm, tr, result=res, index=0, world=world, robot_radius=0.2)
-    assert log.n_steps == 4
-    np.testing.assert_allclose(log.unknown_boxes_m, [[3, 3, 4, 5]])
-    assert log.moving_xy.shape == (4, 1, 2)
-    np.testing.assert_allclose(log.moving_xy[:, 0, 0], 1 + t[0, :4], atol=1e-5)   # 1 m/s along x
-    assert "reached" in log.metrics and log.robot_radius == 0.2
-    with pytest.raises(InputError, match="index"):
-        episode_log_from_traces(gm, tr)
-
-
-# --------------------------------------------------------------------------- replayed DWA decisions
+# --------------------------------------------------------------------------- episodes and replay
 def small_scenario():
     """6 m x 4 m, 0.25 m cells, QBot 2e: a known block, an unknown box behind it, a moving disc
-    crossing near the goal (the scenario of tests/test_fusion_physics.py)."""
+    crossing near the goal."""
     from ghho_jax.scenarios import Scenario
 
     occ = np.zeros((16, 24), bool)
@@ -238,146 +213,75 @@ def small_scenario():
     return Scenario("small", gm, (2, 8), (21, 8), unknown, moving, "qbot2e")
 
 
-REPLAY_STEPS = 150
-
-
-def _kinematic_episode(**overrides):
-    """A real kinematic ghho-dwa episode of ``small_scenario`` (any-angle key points as
-    subgoals, for speed; DWA config ``overrides``), run by ``dwa.run_episodes`` -- the episode
-    function ``navigate`` runs. Returns ``(NavResult, Traces, config, start state)``."""
-    from ghho_jax import fusion
-    from ghho_jax.dwa import run_episodes
-
-    sc = small_scenario()
-    cfg = fusion.dwa_config(sc, "ghho-dwa")
-    if overrides:
-        cfg = cfg.replace(**overrides)
-    plan = fusion.global_plans(sc, "anyangle", [0], None)[0]
-    kp = fusion.subgoals_from_path(sc.grid_map, plan.path)
-    start = fusion._start_pose(sc, kp[0])
-    goal = sc.grid_map.to_world(np.asarray(sc.goal, float) + 0.5)
-    sub, n_sub = fusion._pad_subgoals([kp])
-    res, tr = run_episodes(cfg, fusion.world_for(sc), start[None], goal[None], sub, n_sub,
-                           REPLAY_STEPS)
-    traces = {k: np.asarray(getattr(tr, k)) for k in ("t", "x", "y", "theta", "v", "w",
-                                                     "clearance", "valid")}
-    row = {"seed": 0, "reached": bool(res.reached[0]), "steps": int(res.steps[0])}
-    nav = fusion.NavResult(sc, "ghho-dwa", "kinematic", [row], [plan.path], [kp], traces,
-                           scenarios=[sc])
-    return nav, tr, cfg, start
-
-
 @pytest.fixture(scope="module")
 def kinematic_run():
-    """:func:`_kinematic_episode` at the default config, run once so that the full ``Traces``
-    (with ``target``) are at hand; returns ``(NavResult, Traces)``."""
-    nav, tr, _, _ = _kinematic_episode()
-    return nav, tr
+    """A real kinematic ghho-dwa episode of ``small_scenario`` (the exact any-angle plan as the
+    global path, for speed)."""
+    from ghho_jax.nav.navigate import navigate
+
+    return navigate(small_scenario(), "ghho-dwa", [0], global_algo="anyangle", max_steps=150)
 
 
-def test_replay_matches_the_kinematic_episode(kinematic_run):
-    """The replayed choice at recorded state i is the (v, w) recorded at step i + 1 (>= 95 %;
-    measured: 100 %), and the replayed targets are the episode's Traces.target."""
-    from ghho_jax import fusion, replay
+def test_episode_log_of_a_result(kinematic_run):
+    from ghho_jax.record import episode_log
 
-    res, tr = kinematic_run
-    rep, valid = replay.replay_result(res, 0, every=1)
-    n = int(valid.sum())
-    assert n > 50 and len(rep.v) == n
-    agree = replay.agreement(rep, res.traces["v"][0][valid], res.traces["w"][0][valid])
-    assert agree >= 0.95, agree
-    # decision at row i aims at the target of step i + 1
-    np.testing.assert_array_equal(rep.target[:-1], np.asarray(tr.target[0])[valid][1:])
-    assert rep.target.max() > 0                      # it did switch subgoals
-    assert rep.sensed[-1].any()                      # and sensed the unknown box
-    # shapes: candidates from the pose, chosen rollout, sector of the chosen sample
-    cfg = fusion.dwa_config(res.scenario, "ghho-dwa")
+    res = kinematic_run
+    log = episode_log(res, 0)
+    n = int(res.traces["valid"][0].sum())
+    assert log.n_steps == n + 1                              # the start, then every step
+    np.testing.assert_allclose(log.unknown_boxes_m, [[4.0, 1.75, 4.5, 2.25]])
+    assert log.moving_xy.shape == (n + 1, 1, 2)
+    assert log.robot_radius == pytest.approx(0.176) and log.metrics["seed"] == 0
+    assert log.key_points_m is not None and log.goal_m is not None
+    with pytest.raises(InputError, match="index"):
+        episode_log(res, 5)
+
+
+def test_replay_reproduces_the_kinematic_episode(kinematic_run):
+    """The replayed command at observation i is the (v, w) recorded at step i (100 %: the
+    controller is a pure function of its state and what it observed)."""
+    from ghho_jax.nav import replay
+
+    res = kinematic_run
+    rep = replay.replay(res, 0, every=1)
+    v = res.traces["valid"][0].astype(bool)
+    n = int(v.sum())
+    assert n > 50 and len(rep.v) == n + 1
+    assert replay.agreement(rep, res.traces["v"][0][v], res.traces["w"][0][v]) == 1.0
+    np.testing.assert_allclose(rep.target[:n], np.stack([res.traces["target_x"][0][v],
+                                                         res.traces["target_y"][0][v]], 1), atol=1e-6)
+    cfg = res.config.dwa
     nv, nw = cfg.samples
-    assert rep.candidates.shape == (n, nv * nw, cfg.n_steps + 1, 2)
+    assert rep.candidates.shape == (n + 1, nv * nw, cfg.n_steps + 1, 2)
     np.testing.assert_allclose(rep.candidates[:, :, 0],
                                np.repeat(rep.trajectory[:, None, 0, :2], nv * nw, 1), atol=1e-6)
-    assert rep.trajectory.shape == (n, cfg.n_steps + 1, 3)
-    assert rep.sector.shape == (n, 3)
-    assert np.all(rep.sector[:, 2] >= cfg.sector_min_half_angle - 1e-6)
-    np.testing.assert_allclose(rep.sector[:, 1], rep.trajectory[:, -1, 2], atol=1e-6)
-    assert set(rep.terms) == {"heading", "clearance", "velocity", "sector", "attraction"}
+    assert rep.sector.shape == (n + 1, 3)
 
 
-@pytest.mark.slow
-def test_replay_follows_the_orbit_guard():
-    """With a guard low enough to switch the dynamic weighting off and on within the episode, the
-    replay (which rebuilds the guard from the recorded angular velocities) still chooses the
-    recorded (v, w)."""
-    from ghho_jax import replay
-    from ghho_jax.dwa.episode import orbit_guard
+def test_replay_thinning_and_every(kinematic_run):
+    from ghho_jax.nav import replay
 
-    nav, tr, cfg, start = _kinematic_episode(orbit_guard=0.02, orbit_guard_tau=2.0)
-    valid = np.asarray(tr.valid[0])
-    w = np.asarray(tr.w[0])[valid]
-    acc, off, flags = 0.0, False, []
-    for wi in np.concatenate([[start[4]], w]):
-        acc, off = orbit_guard(cfg, acc, off, wi)
-        flags.append(bool(off))
-    assert any(flags) and not all(flags)               # the guard switched within the episode
-    rep, ok = replay.replay_result(nav, 0, config=cfg, every=1)
-    assert replay.agreement(rep, np.asarray(tr.v[0])[ok], w) >= 0.99
-
-
-def test_replay_thinning_and_every(kinematic_run, tmp_path):
-    from ghho_jax import fusion, replay
-
-    res, _ = kinematic_run
-    rep, valid = replay.replay_result(res, 0, every=4, max_candidates=40)
-    full, _ = replay.replay_result(res, 0, every=1)          # compiled by the test above
-    n = int(valid.sum())
-    assert len(rep.v) == n and list(rep.candidate_rows) == list(range(0, n, 4))
-    assert rep.candidates.shape[:2] == (len(range(0, n, 4)), len(rep.candidate_index))
-    assert len(rep.candidate_index) <= 40
+    res = kinematic_run
+    rep = replay.replay(res, 0, every=4, max_candidates=40)
+    full = replay.replay(res, 0, every=1)
+    assert len(rep.candidate_index) <= 40 and rep.candidate_rows[1] == 4
     np.testing.assert_allclose(rep.v, full.v)
-    np.testing.assert_allclose(rep.candidates[1], full.candidates[4][rep.candidate_index],
-                               atol=1e-6)
-    # rows without candidates draw none; chosen and sector at every row
-    log = replay.attach(fusion.episode_logs(res)[0], rep)
-    path = record_episode(log, tmp_path / "thin.rrd")
-    counts = {}
-    for chunk in rr.chunk.RrdReader(str(path)).stream():
-        if chunk.entity_path in ("/world/dwa/candidates", "/world/dwa/chosen") \
-                and not chunk.is_static:
-            col = chunk.to_record_batch().column("LineStrips2D:strips").to_pylist()
-            counts.setdefault(chunk.entity_path, []).extend(len(s or []) for s in col)
-    per = len(rep.candidate_index)
-    assert counts["/world/dwa/candidates"] == [per if i % 4 == 0 else 0 for i in range(n)]
-    assert counts["/world/dwa/chosen"] == [1] * n
-    # the grid thinning keeps the corners; the budget rule
     assert replay.thinned_index((11, 21), None).tolist() == list(range(231))
     idx = replay.thinned_index((11, 21), 56)
-    assert len(idx) <= 56 and {0, 20, 210, 230} <= set(idx.tolist())
-    cfg = type("C", (), {"n_samples": 231, "n_steps": 20})()
-    assert replay.auto_thinning(cfg, 100) == (1, None)
-    every, most = replay.auto_thinning(cfg, 5000)
-    assert every > 1 and most == 28
-    assert (5000 / every) * most * 21 <= replay.POINT_BUDGET * 1.01
-    assert replay.auto_thinning(cfg, 1000) == (1, 1_000_000 // (1000 * 21))
-    # bad inputs
-    sc = res.scenario
-    dcfg, world = fusion.dwa_config(sc, "ghho-dwa"), fusion.world_for(sc)
-    for bad, field in ((dict(rule="x"), "rule"), (dict(sector="x"), "sector"),
-                       (dict(every=0), "every")):
-        with pytest.raises(InputError) as err:
-            replay.replay_states(dcfg, world, np.zeros(5), np.zeros((2, 5)), np.zeros(2),
-                                 np.zeros(2), **bad)
-        assert err.value.field == field
-    with pytest.raises(InputError, match="states"):
-        replay.replay_states(dcfg, world, np.zeros(5), np.zeros((2, 4)), np.zeros(2), np.zeros(2))
-    with pytest.raises(InputError, match="config"):
-        replay.replay_states(None, world, np.zeros(5), np.zeros((2, 5)), np.zeros(2), np.zeros(2))
+    assert len(idx) <= 56 and 0 in idx and 230 in idx
+    dwa = res.config.dwa
+    assert replay.auto_thinning(dwa, 100) == (1, None)
+    every, most = replay.auto_thinning(dwa, 5000)
+    assert (5000 / every) * most * (dwa.n_steps + 1) <= replay.POINT_BUDGET * 1.01
+    with pytest.raises(InputError, match="every"):
+        replay.replay(res, 0, every=0)
 
 
 def test_recording_carries_candidates(kinematic_run, tmp_path):
     """episode_logs(candidates=True) -> .rrd with candidates, chosen and sector at every step."""
-    from ghho_jax.fusion import episode_logs
+    from ghho_jax.nav.replay import episode_logs
 
-    res, _ = kinematic_run
+    res = kinematic_run
     log = episode_logs(res, candidates=True)[0]      # within budget: every step, all samples
     n = log.n_steps
     assert log.candidates.shape[:2] == (n, 231) and log.chosen_traj.shape[0] == n
@@ -400,7 +304,7 @@ def test_cli_navigate_record_has_candidates(tmp_path):
     assert rc == 0
     summary = read_summary(out)
     steps = summary["/episodes/0/plots/v"]["step"]
-    assert steps == 40
+    assert steps == 41                                   # the start and 40 steps
     for ent in ("candidates", "chosen"):
         assert summary[f"/episodes/0/world/dwa/{ent}"]["step"] == steps, ent
     assert "/episodes/0/world/dwa/sector" not in summary          # traditional DWA: no sector

@@ -325,10 +325,12 @@ def test_closed_loop_dwa_native_simple_map():
     occ[6:10, 11:13] = True                   # a 1 m x 2 m block between start and goal
     gm = GridMap(occ, 0.25)
     sc = Scenario(gm, (0.75, 2.0, 0.0), (5.25, 2.0))
-    cfg = dwa.default_config("qbot2e")
+    from ghho_jax.nav.navigate import controller_config
+
+    cfg = controller_config("ghho-dwa", "qbot2e")
     ctl = DWAController(cfg, [sc])
     res = run_native(sim_for(sc), [sc], ctl, ctl.init(), max_steps=300,
-                     goal_tolerance=cfg.goal_tolerance)
+                     goal_tolerance=cfg.dwa.goal_tolerance)
     assert res.reached[0], (res.reason, res.final_pose)
     assert not res.collided[0]
     assert res.path_length[0] > 4.5 + 0.1      # it had to go around the block
@@ -394,9 +396,10 @@ def test_mjx_closed_loop_go_to_goal():
 
 @pytest.mark.slow
 def test_closed_loop_dwa_paper50_reaches_goal_in_physics():
-    """GHHO-DWA-style run in physics: subgoals = key points of the exact any-angle path with
-    0.4 m clearance (the reference planner standing in for GHHO), improved DWA (qbot2e profile)
-    at 10 Hz on the physics pose/velocity, QBot 2e in MuJoCo."""
+    """GHHO-DWA-style run in physics through the closed loop: the route = the exact any-angle path
+    with 0.4 m clearance (the reference planner standing in for GHHO), the navigation controller
+    (ghho-dwa-replan's path tracking, no replanning) at 10 Hz on the physics pose/velocity, the
+    QBot 2e in MuJoCo."""
     dwa = pytest.importorskip("ghho_jax.dwa")
     from ghho_jax.maps import builtin_scenario
     from ghho_jax.metrics import key_points
@@ -406,12 +409,14 @@ def test_closed_loop_dwa_paper50_reaches_goal_in_physics():
     bs = builtin_scenario("paper-50")
     gm = bs.grid_map
     path, length = anyangle(gm.occupancy, bs.start, bs.goal, radius=0.4 / gm.resolution)
-    sub = gm.to_world(key_points(path)[1:-1])
+    from ghho_jax.nav.navigate import controller_config
+
+    route = gm.to_world(key_points(path))
     sc = Scenario.from_cells(gm, bs.start, bs.goal, theta=math.pi / 4)
-    cfg = dwa.default_config("qbot2e")
-    ctl = DWAController(cfg, [sc], sub[None], [len(sub)])
+    cfg = controller_config("ghho-dwa-replan", "qbot2e", {"replan": False})
+    ctl = DWAController(cfg, [sc], [route])
     res = run_native(sim_for(sc), [sc], ctl, ctl.init(), max_steps=2500,
-                     goal_tolerance=cfg.goal_tolerance)
+                     goal_tolerance=cfg.dwa.goal_tolerance)
     assert res.reached[0], (res.reason, res.final_pose, res.path_length)
     assert not res.collided[0] and not res.failed[0]
     assert res.path_length[0] >= length * gm.resolution - 1.0

@@ -1,0 +1,149 @@
+"""Navigation suites: random scenarios on several maps, and the named scenarios, for every planner.
+
+    .venv/bin/python eval/nav_suites.py random --maps paper-50 tests/data/room-32-32-4.map \
+        --n 1000 --seed0 10000 --planners ghho-dwa-replan ghho-dwa dwa --profile qbot2e
+    .venv/bin/python eval/nav_suites.py named --seeds 100 --seed0 1000 --profile paper
+    .venv/bin/python eval/nav_suites.py named --seeds 20 --backend native
+
+Each (map or scenario, planner) batch is written to ``--out`` (default ``results/nav``) as one
+JSON file: the per-episode rows (with ``time_over_optimum`` = time to goal over the any-angle
+optimum's length / v_max, the optimum keeping the robot radius), the summary (rates with Wilson
+intervals; scenarios whose unknown boxes leave no way are counted apart), the scenarios that
+could not be made, the config, the seeds and the package versions. A batch whose file exists is
+not run again (delete it to rerun). The table printed at the end is ``docs``-ready markdown.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+from ghho_jax.errors import InputError, exit_with_one_line_errors
+
+
+def _optimum(sc, radius: float) -> float | None:
+    from ghho_jax.reference.anyangle import anyangle
+
+    gm = sc.grid_map
+    _, length = anyangle(gm.occupancy, tuple(sc.start), tuple(sc.goal), radius=radius / gm.resolution)
+    return None if not (length < float("inf")) else length * gm.resolution
+
+
+def _write(path: pathlib.Path, payload: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, default=float))
+    os.replace(tmp, path)
+
+
+def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path,
+              failed=()) -> dict:
+    from ghho_jax.nav.navigate import navigate
+    from ghho_jax.nav.stats import summarise
+    from ghho_jax.versions import package_versions
+
+    tag = f"{name}__{planner}__{args.profile}__{args.backend}".replace("/", "_")
+    path = out / f"{tag}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    overrides = json.loads(args.set) if args.set else {}
+    t0 = time.perf_counter()
+    res = navigate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
+                   overrides=overrides, global_algo=args.global_algo, traces=args.backend != "kinematic",
+                   devices=args.devices)
+    wall = time.perf_counter() - t0
+    cfg = res.config
+    opt_cache: dict[int, float | None] = {}
+    rows = []
+    for sc, row in zip(scenarios, res.episodes):
+        if id(sc) not in opt_cache:
+            opt_cache[id(sc)] = _optimum(sc, cfg.radius)
+        opt = opt_cache[id(sc)]
+        row = dict(row, optimum=opt)
+        row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
+                                    if row["reached"] and opt else None)
+        rows.append(row)
+    payload = {"name": name, "planner": planner, "profile": args.profile, "backend": args.backend,
+               "global_algo": args.global_algo or ("hho" if planner == "hho" else "ghho"),
+               "overrides": overrides, "seeds": list(seeds), "episodes": rows,
+               "summary": summarise(rows), "scenarios_not_made": list(failed),
+               "wall_s": wall, "timings": res.timings, "note": res.note,
+               "command": " ".join(sys.argv), "versions": package_versions()}
+    _write(path, payload)
+    return payload
+
+
+def table(payloads: list[dict]) -> str:
+    lines = ["| suite | planner | reached | at-fault collisions | no way | failure classes "
+             "| median time / optimum | gap median / p1 (m) | wall s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for p in payloads:
+        s = p["summary"]
+        lo, hi = s["reached_ci95"]
+        tto = (s.get("time_over_optimum") or {}).get("median")
+        gap = s.get("gap") or {}
+        classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
+        lines.append(
+            f"| {p['name']} | {p['planner']} | {s['reached']}/{s['rated']} = "
+            f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] | "
+            f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%) | {s['no_way_scenarios']} | "
+            f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
+            f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f} |"
+            if tto is not None else
+            f"| {p['name']} | {p['planner']} | {s['reached']}/{s['rated']} | {s['collision']} | "
+            f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("suite", choices=["random", "named"])
+    ap.add_argument("--maps", nargs="+", default=["paper-50"], help="random: built-in names or map files")
+    ap.add_argument("--n", type=int, default=100, help="random: scenarios per map")
+    ap.add_argument("--seed0", type=int, default=10000, help="first scenario / GHHO seed")
+    ap.add_argument("--seeds", type=int, default=20, help="named: GHHO seeds per scenario")
+    ap.add_argument("--scenarios", nargs="+", default=None, help="named: which (default all)")
+    ap.add_argument("--unknown", type=int, default=3)
+    ap.add_argument("--moving", type=int, default=2)
+    ap.add_argument("--planners", nargs="+", default=["ghho-dwa-replan", "ghho-dwa", "dwa"])
+    ap.add_argument("--profile", default="paper", choices=["paper", "qbot2e"])
+    ap.add_argument("--backend", default="kinematic", choices=["kinematic", "native", "mjx"])
+    ap.add_argument("--global-algo", default=None)
+    ap.add_argument("--set", default=None, help="JSON object of controller / DWA overrides")
+    ap.add_argument("--devices", type=int, default=None)
+    ap.add_argument("--out", default="results/nav")
+    args = ap.parse_args(argv)
+    from ghho_jax.maps import builtin_names, builtin_scenario, load_map
+    from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
+
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    payloads = []
+    if args.suite == "random":
+        for m in args.maps:
+            gm = builtin_scenario(m).grid_map if m in builtin_names() else load_map(m)
+            made, failed = random_scenarios(gm, range(args.seed0, args.seed0 + args.n),
+                                            n_unknown=args.unknown, n_moving=args.moving,
+                                            profile=args.profile)
+            name = pathlib.Path(m).stem
+            for planner in args.planners:
+                payloads.append(run_batch(name, made, [sc.seed for sc in made], planner, args, out,
+                                          failed))
+                print(table(payloads[-1:]).splitlines()[-1], flush=True)
+    else:
+        names = args.scenarios or scenario_names()
+        seeds = list(range(args.seed0, args.seed0 + args.seeds))
+        for name in names:
+            sc = get_scenario(name)
+            for planner in args.planners:
+                payloads.append(run_batch(name, [sc] * len(seeds), seeds, planner, args, out))
+                print(table(payloads[-1:]).splitlines()[-1], flush=True)
+    print()
+    print(table(payloads))
+    return 0
+
+
+if __name__ == "__main__":
+    exit_with_one_line_errors(main)
