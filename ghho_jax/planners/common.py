@@ -40,8 +40,13 @@ from ghho_jax.metrics import count_turns, path_length
 from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import PlanResult
 
-HOST_FIELDS = ("shortcut", "encoding", "round_rows", "waypoints", "box", "column_relative",
+HOST_FIELDS = ("shortcut", "encoding", "waypoints", "box", "column_relative", "clearance",
                "refine", "refine_top")
+#: What happens to an individual that is still infeasible after the (optional) mutation:
+#: "discard" -- a move to it is thrown away (the individual keeps its position), an initial one is
+#: re-drawn (:func:`ghho_jax.planners.encoding.random_walk_rows`, column encoding); "penalty" -- it
+#: is kept and the fitness penalty ranks it.
+INFEASIBLE = ("discard", "penalty")
 
 
 #: Default ``device_batch`` on the CPU. Measured (session 8, 96 random paper-50 problems, GHHO
@@ -136,14 +141,24 @@ def check_bool(field: str, value: Any) -> None:
         raise InputError(field, value, "must be true or false")
 
 
+def check_choice(field: str, value: Any, choices: tuple) -> None:
+    if not isinstance(value, str) or value not in choices:
+        raise InputError(field, value, f"must be one of {list(choices)}")
+
+
 def check_common(p) -> None:
     """Checks shared by the population planners' parameter classes."""
+    from ghho_jax.reference.columns import check_clearance
+
     check_number("population", p.population, integer=True, minimum=2)
     check_number("iterations", p.iterations, integer=True, minimum=1)
-    if p.encoding not in enc.ENCODINGS:
-        raise InputError("encoding", p.encoding, f"must be one of {enc.ENCODINGS}")
-    for name in ("shortcut", "round_rows", "column_relative", "refine"):
+    check_choice("encoding", p.encoding, enc.ENCODINGS)
+    for name in ("shortcut", "column_relative", "refine"):
         check_bool(name, getattr(p, name))
+    check_clearance(p.clearance)
+    if p.clearance > 0 and p.encoding != "column":
+        raise InputError("clearance", p.clearance,
+                         f"needs encoding='column' (encoding={p.encoding!r} has no clearance test)")
     check_number("refine_top", p.refine_top, integer=True, minimum=1, maximum=p.population)
     if p.waypoints is not None:
         check_number("waypoints", p.waypoints, integer=True, minimum=1)
@@ -167,34 +182,42 @@ def check_seeds(seeds: Any) -> list[int]:
 _PROBLEMS: dict[Any, Any] = {}
 _PROBLEM_BYTES = [0]
 _INDEXES: dict[Any, Any] = {}
-#: Bytes of built problems kept (beyond their maps' shared index tables): a suite of 1000 random
-#: start/goal pairs is planned again for every planner and seed set. A waypoint problem on a
-#: 50 x 50 map is ~1 KB; a column problem carries its segment and chain tables (~0.6 MB there).
+#: Bytes of built problems kept (beyond the tables they share with the other problems of their
+#: map): a suite of 1000 random start/goal pairs is planned again for every planner and seed set.
 PROBLEM_CACHE_BYTES = 256 << 20
+
+
+def map_index(grid_map) -> GridIndex:
+    """The map's :class:`GridIndex` (memoised; the host checks of every result use it)."""
+    map_key = (hash(grid_map), grid_map.shape)
+    if map_key not in _INDEXES:
+        if len(_INDEXES) >= 16:
+            _INDEXES.clear()
+        _INDEXES[map_key] = GridIndex.build(grid_map.occupancy)
+    return _INDEXES[map_key]
 
 
 def problem_for(grid_map, start, goal, params):
     """``(spec, problem (float64 host arrays), the same in the planners' dtypes (host arrays),
-    info)`` of one start/goal pair, memoised."""
-    map_key = (hash(grid_map), grid_map.shape)
-    key = map_key + (tuple(start), tuple(goal), params.encoding, params.round_rows,
-                     params.waypoints, params.box, params.column_relative)
+    info)`` of one start/goal pair, memoised. Raises :class:`encoding.Unreachable`."""
+    key = (hash(grid_map), grid_map.shape, tuple(start), tuple(goal), params.encoding,
+           params.waypoints, params.box, params.column_relative, float(params.clearance))
     if key not in _PROBLEMS:
         if _PROBLEM_BYTES[0] >= PROBLEM_CACHE_BYTES:
             _PROBLEMS.clear()
             _PROBLEM_BYTES[0] = 0
-        if map_key not in _INDEXES:
-            if len(_INDEXES) >= 16:
-                _INDEXES.clear()
-            _INDEXES[map_key] = GridIndex.build(grid_map.occupancy)
-        spec, prob_np, info = enc.build(grid_map, start, goal, encoding=params.encoding,
-                                        round_rows=params.round_rows, waypoints=params.waypoints,
-                                        box=params.box, column_relative=params.column_relative,
-                                        index=_INDEXES[map_key])
+        try:
+            spec, prob_np, info = enc.build(grid_map, start, goal, encoding=params.encoding,
+                                            waypoints=params.waypoints, box=params.box,
+                                            column_relative=params.column_relative,
+                                            clearance=params.clearance, index=map_index(grid_map))
+        except enc.Unreachable as err:
+            _PROBLEMS[key] = err
+            return _PROBLEMS[key]
         prob_dev = enc.device_dtypes(prob_np)
         _PROBLEMS[key] = (spec, prob_np, prob_dev, info)
-        _PROBLEM_BYTES[0] += sum(np.asarray(a).nbytes for p in (prob_np, prob_dev)
-                                 for a in p[1:])
+        _PROBLEM_BYTES[0] += sum(np.asarray(getattr(p, f)).nbytes for p in (prob_np, prob_dev)
+                                 for f in enc.PER_PROBLEM)
     return _PROBLEMS[key]
 
 
@@ -297,14 +320,16 @@ def sharded_call(key: Any, block_fn: Callable, batched: Any, shared: Any = (), *
 
 def run_batch(name: str, run_fn: Callable, params, grid_map, start, goal, seeds):
     """Run all seeds as one batched computation, sharded as ``params_devices(params)`` says
-    (:func:`sharded_call`). Returns (RunOutput numpy, spec, prob_np, info, compile_s, run_s)."""
+    (:func:`sharded_call`). Returns (RunOutput numpy, spec, prob_np, info, compile_s, run_s).
+    Raises :class:`encoding.Unreachable` when the encoding has no feasible path."""
     import jax
 
     seeds = check_seeds(seeds)
-    spec, prob_np, prob_dev, info = problem_for(grid_map, start, goal, params)
-    if spec.dim < 1:
-        raise InputError("D", spec.dim, "search dimension must be >= 1")
-    static = dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
+    built = problem_for(grid_map, start, goal, params)
+    if isinstance(built, enc.Unreachable):
+        raise built
+    spec, prob_np, prob_dev, info = built
+    static = static_params(params)
 
     def block(seed_rows, prob):
         keys = jax.vmap(jax.random.key)(seed_rows)
@@ -316,9 +341,52 @@ def run_batch(name: str, run_fn: Callable, params, grid_map, start, goal, seeds)
     return out, spec, prob_np, info, compile_s, run_s
 
 
+def static_params(params):
+    """``params`` with the host-only fields at their defaults (they shape the problem, not the
+    compiled program), so runs that differ only there share one executable."""
+    return dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
+
+
+def _trivial(name: str, params, grid_map, start, goal, seeds) -> list[PlanResult] | None:
+    """Results decided on the host: start == goal, or a column problem without units (start and
+    goal in adjacent slices: the straight segment or nothing). None otherwise."""
+    if tuple(start) == tuple(goal):
+        p = np.array([[start[0] + 0.5, start[1] + 0.5]])
+        ok = path_ok_map(grid_map, p, params.clearance)
+        return [_host_result(name, s, p if ok else None, grid_map, "start has clearance < "
+                             f"{params.clearance:g}") for s in seeds]
+    if params.encoding in ("column", "auto"):
+        from ghho_jax.reference.columns import column_frame
+        frame = column_frame(grid_map.shape, start, goal)
+        if frame.units == 0:
+            p = np.array([[start[0] + 0.5, start[1] + 0.5], [goal[0] + 0.5, goal[1] + 0.5]])
+            ok = path_ok_map(grid_map, p, params.clearance)
+            if ok or params.encoding == "column":
+                from ghho_jax.reference.columns import no_column_path_reason
+                return [_host_result(name, s, p if ok else None, grid_map,
+                                     no_column_path_reason(frame, params.clearance)) for s in seeds]
+    return None
+
+
+def path_ok_map(grid_map, path, clearance: float = 0.0) -> bool:
+    """:func:`encoding.path_ok` on ``grid_map`` (the exact host check of a result)."""
+    return enc.path_ok(grid_map.occupancy, map_index(grid_map), path, clearance)
+
+
+def _host_result(name, seed, path, grid_map, reason) -> PlanResult:
+    if path is None:
+        return _unreachable(name, seed, reason)
+    return PlanResult(algo=name, seed=seed, success=True, path=path,
+                      length=path_length(path, grid_map.resolution), turns=count_turns(path),
+                      time_s=0.0, extra={"encoding": "host", "dim": 0, "compile_s": 0.0})
+
+
 def solve(name: str, run_fn: Callable, params, grid_map, start, goal, seeds) -> list[PlanResult]:
     """The ``plan`` API for a population planner (see :mod:`ghho_jax.planning`)."""
     seeds = check_seeds(seeds)
+    trivial = _trivial(name, params, grid_map, start, goal, seeds)
+    if trivial is not None:
+        return trivial
     try:
         out, spec, prob_np, info, compile_s, run_s = run_batch(name, run_fn, params, grid_map,
                                                                start, goal, seeds)
@@ -331,9 +399,10 @@ def solve(name: str, run_fn: Callable, params, grid_map, start, goal, seeds) -> 
             for i, seed in enumerate(seeds)]
 
 
-def _unreachable(name: str, seed: int, err: Exception) -> PlanResult:
+def _unreachable(name: str, seed: int, err: Any) -> PlanResult:
+    reason = str(err)
     return PlanResult(algo=name, seed=seed, success=False, path=np.zeros((0, 2)),
-                      length=math.inf, turns=0, time_s=0.0, reason=str(err))
+                      length=math.inf, turns=0, time_s=0.0, reason=reason)
 
 
 def _n_devices(params) -> int:
@@ -346,9 +415,10 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
             compile_s: float, time_s: float, batch_size: int, n_devices: int, corners) -> PlanResult:
     """Run ``i`` of a batch output as a checked :class:`PlanResult`."""
     res = grid_map.resolution
+    clearance = float(params.clearance)
     x = out.best_x[i].astype(np.float64)
     _, nbad = enc.fitness(spec, prob_np, x, np)
-    path = enc.host_path(spec, prob_np, x)
+    path = enc.host_path(spec, prob_np, x, info.get("frame"))
     extra: dict[str, Any] = {
         "curve": out.curve[i].astype(float).tolist(),
         "fitness": float(out.best_fit[i]),
@@ -361,10 +431,11 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
         "devices": n_devices,
         "device_batch": params_devices(params)["device_batch"],
         "penalty": float(prob_np.penalty),
-        **{k: v for k, v in info.items() if k != "encoding"},
+        "clearance": clearance,
+        **{k: v for k, v in info.items() if k not in ("encoding", "frame")},
     }
     reason = None
-    ok = int(nbad) == 0 and bool(polyline_free(prob_np.index, path))
+    ok = int(nbad) == 0 and path_ok_map(grid_map, path, clearance)
     if not ok:
         reason = ("no feasible path found" if int(nbad) > 0
                   else "best path failed the float64 exact check")
@@ -372,12 +443,13 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
         t0 = time.perf_counter()
         extra["raw"] = {"path": path.tolist(), "length": path_length(path, res),
                         "turns": count_turns(path)}
-        path = refine_result(spec, prob_np, corners, path, out, i, params.refine_top)
+        path = refine_result(spec, prob_np, info, grid_map, corners, path, out, i,
+                             params.refine_top, clearance)
         extra["refine_s"] = time.perf_counter() - t0
         time_s += extra["refine_s"]
     if ok and params.shortcut:
-        sc = enc.shortcut(prob_np.index, path)
-        sc_ok = bool(polyline_free(prob_np.index, sc))
+        sc = enc.shortcut(map_index(grid_map), path, grid_map.occupancy, clearance)
+        sc_ok = path_ok_map(grid_map, sc, clearance)
         extra["shortcut"] = {"success": sc_ok, "path": sc.tolist(),
                              "length": path_length(sc, res), "turns": count_turns(sc)}
     return PlanResult(
@@ -388,63 +460,53 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
         time_s=time_s, reason=reason, extra=extra)
 
 
-#: Problem fields that differ between the problems of one map (batched); the rest are shared.
-PER_PROBLEM = ("start", "goal", "lb", "ub", "base", "size", "penalty", "chain_lo", "chain_hi")
-
-
 def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, seeds) -> list[PlanResult]:
     """Many planning problems on ONE map (run ``i``: ``starts[i] -> goals[i]`` with ``seeds[i]``)
     as few batched computations: the problems are grouped by their static encoding
-    (:class:`~ghho_jax.planners.encoding.Spec`), and each group is one sharded call that vmaps
-    over (seed, problem arrays) with the map's index tables shared. A run depends only on its
-    seed, its problem and the vmap width (as in :func:`solve`); the values equal :func:`solve`'s
-    for the same problem and seed up to the last float bits (a different vmap structure).
-    Returns one :class:`PlanResult` per run, in order (unreachable goals: ``success=False``)."""
+    (:class:`~ghho_jax.planners.encoding.Spec`: the column units are padded to a few sizes per
+    map) and their shared tables, and each group is one sharded call that vmaps over (seed,
+    problem arrays) with the map's tables shared. A run depends only on its seed, its problem and
+    the vmap width (as in :func:`solve`), so it equals :func:`solve`'s run of the same problem
+    and seed up to the last float bits. Returns one :class:`PlanResult` per run, in order
+    (no feasible path in the encoding: ``success=False`` with the reason)."""
     import jax
 
     seeds = check_seeds(seeds)
     starts, goals = list(starts), list(goals)
     if not (len(starts) == len(goals) == len(seeds)):
         raise InputError("starts", len(starts), f"need one start and one goal per seed ({len(seeds)})")
-    static = dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
+    static = static_params(params)
     results: list[PlanResult | None] = [None] * len(seeds)
     groups: dict[Any, list[int]] = {}
     built: dict[int, Any] = {}
-    # one host-side build per distinct (start, goal): suites repeat problems over seeds, and a
-    # build (validation, coarse route, encoding tables) costs ~4 ms
-    by_problem: dict[Any, Any] = {}
     for i, (s, g) in enumerate(zip(starts, goals)):
         s, g = validate_start_goal(grid_map, s, g)
-        pkey = (tuple(np.asarray(s).tolist()), tuple(np.asarray(g).tolist()))
-        if pkey not in by_problem:
-            try:
-                by_problem[pkey] = problem_for(grid_map, s, g, params)
-            except enc.Unreachable as err:
-                by_problem[pkey] = err
-        if isinstance(by_problem[pkey], enc.Unreachable):
-            results[i] = _unreachable(name, seeds[i], by_problem[pkey])
+        trivial = _trivial(name, params, grid_map, s, g, [seeds[i]])
+        if trivial is not None:
+            results[i] = trivial[0]
             continue
-        built[i] = by_problem[pkey]
-        spec, prob_np = built[i][0], built[i][1]
-        if spec.dim < 1:
-            raise InputError("D", spec.dim, "search dimension must be >= 1")
-        shapes = tuple(np.shape(getattr(prob_np, f)) for f in PER_PROBLEM)
-        groups.setdefault((spec, shapes), []).append(i)
+        got = problem_for(grid_map, s, g, params)
+        if isinstance(got, enc.Unreachable):
+            results[i] = _unreachable(name, seeds[i], got)
+            continue
+        built[i] = got
+        spec, prob_np, _, info = got
+        shapes = tuple(np.shape(getattr(prob_np, f)) for f in enc.PER_PROBLEM)
+        groups.setdefault((spec, shapes, bool(info.get("transpose"))), []).append(i)
     corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
     n_devices = _n_devices(params)
-    for (spec, _), idx in groups.items():
+    for (spec, _, _), idx in groups.items():
         probs_dev = [built[i][2] for i in idx]
-        per = {f: np.stack([np.asarray(getattr(p, f)) for p in probs_dev]) for f in PER_PROBLEM}
+        per = {f: np.stack([np.asarray(getattr(p, f)) for p in probs_dev]) for f in enc.PER_PROBLEM}
         first = probs_dev[0]
-        shared = (jax.tree.map(np.asarray, first.index), np.asarray(first.table))
+        shared = tuple(jax.tree.map(np.asarray, getattr(first, f)) for f in enc.SHARED)
 
         def block(rows, common_args, spec=spec):
             seed_rows, fields = rows
-            index, table = common_args
             keys = jax.vmap(jax.random.key)(seed_rows)
 
             def one(k, f):
-                prob = enc.Problem(index=index, table=table, **f)
+                prob = enc.Problem(**dict(zip(enc.SHARED, common_args)), **f)
                 return run_fn(static, spec, prob, k)
 
             return jax.vmap(one)(keys, fields)
@@ -460,11 +522,15 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
     return results
 
 
-def refine_result(spec, prob_np, corners, path, out: RunOutput, i: int, top: int) -> np.ndarray:
+def refine_result(spec, prob_np, info, grid_map, corners, path, out: RunOutput, i: int, top: int,
+                  clearance: float = 0.0) -> np.ndarray:
     """Option ``refine`` (beyond the paper): :func:`ghho_jax.planners.encoding.refine` of the
     best path and of the ``top - 1`` next best distinct feasible final individuals of run ``i``;
-    the shortest refined path (each checked with the float64 exact test; the raw best path is the
-    fall-back, so the result is never longer than it)."""
+    the shortest refined path (each checked with the exact host test; the raw best path is the
+    fall-back, so the result is never longer than it). With ``clearance > 0`` the corner moves
+    (which touch obstacles) are not made: the refinement is the exact-clearance line-of-sight
+    shortcut."""
+    index = map_index(grid_map)
     cands = [path]
     if top > 1:
         order = np.argsort(out.final_fit[i], kind="stable")
@@ -472,14 +538,17 @@ def refine_result(spec, prob_np, corners, path, out: RunOutput, i: int, top: int
         for j in order:
             if len(cands) >= top or out.final_fit[i][j] >= float(prob_np.penalty):
                 break
-            p = enc.host_path(spec, prob_np, out.final_x[i][j].astype(np.float64))
-            if p.tobytes() not in seen and bool(polyline_free(prob_np.index, p)):
+            p = enc.host_path(spec, prob_np, out.final_x[i][j].astype(np.float64), info.get("frame"))
+            if p.tobytes() not in seen and path_ok_map(grid_map, p, clearance):
                 seen.add(p.tobytes())
                 cands.append(p)
     best, best_len = path, path_length(path)
     for p in cands:
-        r = enc.refine(prob_np.index, corners, p)
-        if path_length(r) < best_len - 1e-12 and bool(polyline_free(prob_np.index, r)):
+        if clearance > 0:
+            r = enc.shortcut(index, p, grid_map.occupancy, clearance)
+        else:
+            r = enc.refine(index, corners, p)
+        if path_length(r) < best_len - 1e-12 and path_ok_map(grid_map, r, clearance):
             best, best_len = r, path_length(r)
     return best
 
@@ -488,3 +557,50 @@ def validate_start_goal(grid_map, start, goal):
     start = grid_map.check_cell("start", start)
     goal = grid_map.check_cell("goal", goal)
     return start, goal
+
+
+def evaluate(params, spec, prob, x, s, initial: bool = False):
+    """Candidate positions ``x`` (..., D) -> (positions, fitness, feasible), shared by the
+    population planners: the hard-constraint mutation when ``params.mutation`` is on (GHHO,
+    :func:`ghho_jax.planners.encoding.mutate_rows`; waypoints: ``repair_many``), else the plain
+    fitness. With ``params.infeasible == "discard"`` and ``initial``, individuals still
+    infeasible are re-drawn by :func:`ghho_jax.planners.encoding.random_walk_rows` (column
+    encoding; the "discarded and re-drawn" initial population of the baselines, and GHHO's
+    fall-back when the mutation did not make an initial hawk feasible)."""
+    import jax.numpy as jnp
+
+    from ghho_jax.planners import rng
+
+    lead, d = x.shape[:-1], x.shape[-1]
+    flat = x.reshape(-1, d)
+    m = flat.shape[0]
+    mutation = bool(getattr(params, "mutation", False))
+    k_mut, k_walk = rng.fold(s, 0), rng.fold(s, 1)
+    if spec.kind == "column":
+        rows = enc.gene_rows(spec, prob, flat)
+        if mutation:
+            y = flat + prob.base[:, 1] if spec.relative else flat
+            new, ok = enc.mutate_rows(prob, rows, k_mut, pool=params.mutation_pool,
+                                      pick=params.mutation_pick, rounds=params.mutation_rounds,
+                                      target=y)
+            flat = jnp.where(new != rows, enc.rows_genes(spec, prob, new), flat)
+            rows = new
+        else:
+            ok = enc.rows_ok(prob, rows)
+        if initial and getattr(params, "infeasible", "penalty") == "discard":
+            walk, found = enc.random_walk_rows(prob, k_walk, m, params.walk_tries)
+            use = ~ok.all(-1) & found
+            rows = jnp.where(use[:, None], walk, rows)
+            flat = jnp.where(use[:, None], enc.rows_genes(spec, prob, walk), flat)
+            ok = jnp.where(use[:, None], enc.rows_ok(prob, walk), ok)
+        fit = enc.rows_length(prob, rows) + prob.penalty * (~ok).sum(-1)
+    else:
+        if mutation:
+            slots = getattr(params, "mutation_slots", None)
+            if slots is None:
+                slots = 8 * math.ceil(m * spec.units / 160)
+            flat, ok = enc.repair_many(spec, prob, flat, k_mut, params.mutation_tries, slots)
+        else:
+            ok = enc.segments_ok(spec, prob, enc.decode(spec, prob, flat))
+        fit = enc.fitness_with_flags(spec, prob, flat, ok)
+    return flat.reshape(x.shape), fit.reshape(lead), ok.all(-1).reshape(lead)

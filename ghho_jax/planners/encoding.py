@@ -1,70 +1,64 @@
-"""Path encodings and the fitness shared by every population planner (HHO, GHHO, SSA).
+"""Path encodings, the fitness and the hard-constraint mutation shared by the population planners
+(HHO, GHHO, SSA, DE).
 
-An individual is a real vector ``x`` of ``D`` genes inside the box ``[lb, ub]``. It is grouped into
-``U`` *units* of ``G`` genes (``D = U * G``); unit ``u`` decodes to polyline vertex ``u + 1``, the
-path being ``start, p_1, ..., p_U, goal`` (grid coordinates, cell centres at ``+0.5``).
+An individual is a real vector ``x`` of ``D`` genes inside the box ``[lb, ub]``, grouped into ``U``
+*units* of ``G`` genes (``D = U * G``); unit ``u`` decodes to polyline vertex ``u + 1`` of the path
+``start, p_1, ..., p_U, goal`` (grid coordinates, cell centres at ``+ 0.5``).
 
-``column`` encoding (the paper's, Table 3 "search dimension 18" on a 20 x 20 map)
-    ``G = 1``, ``D = U = W - 2``. Gene ``j`` is the row of the path in column ``j + 1``: it is
-    rounded to the nearest integer row (``round_rows=True``, as the public MATLAB codes of this
-    family do) and the vertex is the centre ``(j + 1.5, row + 0.5)``. The start must be in column 0
-    and the goal in column ``W - 1`` (or the reverse: then the problem is solved goal-to-start and
-    the path reversed). Genes live in ``[0, H - 1]``. Option beyond the paper,
-    ``column_relative=True``: gene ``j`` is a row *offset* in ``[-(H - 1), H - 1]`` from the
-    straight start-goal line (row clipped to the map): HHO's well-known pull of positions towards
-    the origin of the search space then pulls paths towards the straight line instead of towards
-    row 0 (measured in ``eval/global_tables.py``). With rounded rows every segment joins two
-    cell centres of adjacent columns, so the exact test :func:`ghho_jax.geometry.segment_free` is
-    evaluated once per (column, row, row) triple on the host and looked up (``table``); this is a
-    cache of the one exact geometry test, not a second checker. ``round_rows=False`` (an option
-    beyond the paper: continuous rows) calls ``segment_free`` in JAX with a 3-column window.
+``column`` encoding (the default; the paper's, Table 3 "search dimension 18" on a 20 x 20 map)
+    ``G = 1``: gene ``u`` is the row of the path in slice ``u``, rounded to the nearest integer row
+    (as the public MATLAB codes of this family do; clipped to the map), the vertex the centre of
+    that cell. The slices are the columns strictly between start and goal, or the rows when the
+    start-goal axis is closer to vertical (:mod:`ghho_jax.reference.columns`: the *canonical
+    frame* transposes the map then, and solves goal -> start when the start is right of the
+    goal). With the start in column 0 and the goal in column ``W - 1`` it is the paper's encoding
+    exactly: ``D = W - 2``. No exact planner is involved: the encoding's own exact optimum
+    (``column_dp``) is only a reference.
+    Every segment joins the centres of two adjacent slices, so the exact segment test is computed
+    once per (slice, row, row) on the host (:func:`ghho_jax.reference.columns.segment_table`;
+    with ``clearance > 0`` the exact clearance test) and looked up: a cache of the one exact
+    geometry test, not a second checker. Genes live in ``[0, H' - 1]``; option beyond the paper
+    ``column_relative=True``: gene ``u`` is a row *offset* in ``[-(H' - 1), H' - 1]`` from the
+    straight start-goal line (HHO's pull towards the origin of the search space then pulls
+    towards the line instead of row 0).
+    Static shapes: the unit count is padded to a few sizes per map (:func:`unit_bucket`: the
+    largest, ``U_max = W' - 2``, and its halves), padded units sit on the goal (zero-length free
+    segments), so the problems of one map share a few compiled programs (``plan_many``). A problem
+    whose start and goal are in adjacent slices has no unit (D = 0): its only path is the straight
+    segment, decided on the host.
 
-``waypoints`` encoding (general maps: rooms, mazes, warehouses; not in the paper)
-    ``G = 2``. A coarse route is the 8-connected A* path (:func:`ghho_jax.reference.astar`, with a
-    small in-module Dijkstra fallback while that module does not exist). ``U`` base points are put
-    at equal arc-length spacing along it, and unit ``u`` is a 2-D offset in ``[-box, box]^2`` around
-    base point ``u`` (vertex clipped to the map rectangle). Segments are tested with
-    ``segment_free(max_columns=...)``; the window is set from the largest possible segment, so the
-    windowed test is exact here.
-
-Float32 vs float64: the JAX fitness runs in float32 (geometry tolerance 1e-4 cell), the host check
-of the returned path in float64 (1e-9). To make both agree, free vertices (waypoints, continuous
-rows) are snapped to a lattice of 1/16 cell: for segments between lattice points every quantity the
-exact test compares with a grid line is either exactly on it or at least ``1 / (256 |dx|)`` away
-(> 1e-4 for the windowed segments used here), far above float32 rounding. Obstacle corners, where
-any-angle optima bend, are lattice points, so the lattice costs no optimality there.
+``waypoints`` encoding (an option beyond the paper, **seeded by an A* route**)
+    ``G = 2``. A coarse route is the 8-connected A* path (:func:`ghho_jax.reference.astar`). ``U``
+    base points are put at equal arc-length spacing along it, and unit ``u`` is a 2-D offset in
+    ``[-box, box]^2`` around base point ``u`` (vertex clipped to the map, snapped to a lattice of
+    1/16 cell so the float32 and float64 segment tests agree). Segments are tested with
+    ``segment_free(max_columns=...)``, a window set from the largest possible segment (exact).
+    ``clearance > 0`` is not supported here (InputError).
 
 Fitness (minimised)
-    ``F(x) = length(x) + penalty * n_bad(x)``, ``n_bad`` = number of colliding segments (a vertex
-    on a blocked cell makes both its segments collide). ``penalty`` = 1 + the longest possible
-    decoded path (sum of the largest possible segment lengths), so **every feasible path beats
-    every infeasible one** and fewer collisions always rank better. A planner reports success only
-    if its best path has ``n_bad == 0`` and passes the host (float64) exact check.
+    ``F(x) = length(x) + penalty * n_bad(x)``, ``n_bad`` = number of colliding segments.
+    ``penalty`` = 1 + the longest possible decoded path, so every feasible path beats every
+    infeasible one. A planner reports success only if its best path has ``n_bad == 0`` and passes
+    the host (float64) exact check.
 
-Hard-constraint mutation (GHHO, Sec. 2.2.3, Remark 3: "mutate the dimensions that failed to
-avoid obstacles").
+Hard-constraint mutation (GHHO, Sec. 2.2.3, Table 1 "mutatePosition", Remark 3: "mutating
+dimensions that failed to successfully avoid obstacles ... ensuring that it returns to the
+feasible solution space"), column encoding: :func:`mutate_rows`. A dimension *failed* if one of
+its two segments collides (a vertex on a blocked cell makes both collide). Only failed dimensions
+are re-drawn, among the rows of their own slice; ``pool="both"`` (default): the rows whose two
+segments are free given the neighbours' current rows (else the rows free from the left neighbour,
+else the free cells of the slice); ``pool="free"``: the free cells of the slice. ``pick="random"``
+(default) draws uniformly in the pool, ``"nearest"`` takes the pooled row nearest to the gene.
+Even and odd dimensions are re-drawn in turn (red-black: two neighbours never move at once, so a
+re-drawn dimension's segments are free as tested) and the two passes repeat until the hawk is
+feasible or ``rounds`` pairs of passes are done. A hawk still infeasible after that is reported
+(``feasible`` False) and the planner discards the move (the hawk keeps its previous position).
+Waypoint encoding: :func:`repair_many` (random re-draws of the colliding units).
 
-* Column encoding with a segment table (``spec.chain``): :func:`chain_repair`, one left-to-right
-  pass over the columns (``lax.scan``; O(U) table lookups per individual). Unit ``u`` failed if
-  the segment from the previous (already final) vertex to it collides, or if it is a dead end (no
-  free column path on to the goal: then a later segment must collide whatever the later genes
-  are). A failed unit, and only a failed unit, takes the *valid* row (free segment from the
-  previous vertex and not a dead end) nearest to its gene value (or a random valid row). The
-  previous vertex is always valid, so some valid row always exists: every repaired individual is
-  collision-free whenever any column path exists. Why a chain and not independent re-draws: a
-  unit whose neighbours are many rows apart has no free single-unit re-draw; fixing the units in
-  path order makes each unit's left neighbour final before it is tested. The tables
-  (:func:`chain_tables`, ``(U, H, H)`` int16 "nearest valid row below/above") are built on the
-  host from the exact segment table.
-* Other encodings (waypoints, continuous rows, very large maps): :func:`repair`, in three
-  vectorised passes: (1) units whose own vertex lies on a blocked cell, (2) even and (3) odd units
-  one of whose two segments still collides (red-black). Each bad unit gets ``tries`` re-draws,
-  all tested at once: draw ``k`` (k = 1..tries) is uniform within ``k / tries`` of the box width
-  around the current value (clipped to the box); the first draw whose two segments are free
-  replaces the unit; if none is free the unit keeps its value (the fitness penalty ranks it).
-  A unit's draws come from its own key (``fold_in(stage key, unit)``), so :func:`repair_many`
-  builds and tests them only for the units that need one (3-9 % of them), the whole population
-  at once.
+Baselines (HHO, SSA: "paths that fail to avoid obstacles are discarded", Sec. 2.2.3), column
+encoding: an infeasible initial individual is re-drawn by :func:`random_walk_rows` (each slice's
+row uniform among the rows with a free segment from the previous vertex, restarted when it runs
+into a dead end), and a move to an infeasible position is discarded.
 
 Host-side post-passes (options beyond the paper): :func:`shortcut` (greedy line of sight,
 reported apart) and :func:`refine` (any-angle refinement of the vertices to convex obstacle
@@ -73,19 +67,20 @@ corners, option ``refine`` / the ``"ghho+"`` preset).
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from ghho_jax.errors import InputError
-from ghho_jax.geometry import GridIndex, segment_free
+from ghho_jax.geometry import GridIndex, path_clearance, polyline_free, segment_free
+from ghho_jax.planners import rng
+from ghho_jax.reference import columns as cols
 
 ENCODINGS = ("column", "waypoints", "auto")
-TABLE_MAX_ENTRIES = 1 << 24
-CHAIN_MAX_ENTRIES = 1 << 22   # (U, H, H) int16 chain-repair tables up to this size (else draws)
-LATTICE = 16.0   # free vertices are snapped to multiples of 1/16 cell (see module docstring)
+MUTATION_POOLS = ("both", "free", "both-either", "both-alt", "both-rand")
+MUTATION_PICKS = ("random", "nearest")
+LATTICE = 16.0   # waypoint vertices are snapped to multiples of 1/16 cell (float32 == float64)
 
 
 class Unreachable(InputError):
@@ -97,14 +92,10 @@ class Spec:
     """Static (hashable) description of an encoding: part of the jit cache key."""
 
     kind: str                 # "column" | "waypoints"
-    units: int                # U
+    units: int                # U (column: padded to a bucket)
     genes_per_unit: int       # G
-    use_table: bool           # column + rounded rows: segment table lookups
-    round_rows: bool
-    max_columns: int | None   # window for segment_free (None = full)
-    reverse: bool             # column encoding solved goal -> start (host reverses the path)
+    max_columns: int | None = None   # waypoints: window for segment_free (None = full)
     relative: bool = False    # column genes are row offsets from the start-goal line
-    chain: bool = False       # column + table: chain repair tables (chain_lo/hi) are built
 
     @property
     def dim(self) -> int:
@@ -112,122 +103,51 @@ class Spec:
 
 
 class Problem(NamedTuple):
-    """Array data of one planning problem (a pytree, passed to the jitted functions)."""
+    """Array data of one planning problem (a pytree, passed to the jitted functions). ``SHARED``
+    fields depend only on the map (and frame); the others differ between problems."""
 
-    index: GridIndex     # jax GridIndex of the map
-    start: Any           # (2,) grid coords of the first vertex
+    index: GridIndex     # waypoints: the map's index; column: a 1 x 1 stand-in (unused)
+    table: Any           # column: (W' - 1, H', H') bool segment table; waypoints: (1, 1, 1)
+    bits: Any            # column: (W' - 1, H', NW) uint32, row r's set {s: table[j, r, s]}
+    bits_t: Any          # column: (W' - 1, H', NW) uint32, row s's set {r: table[j, r, s]}
+    free_bits: Any       # column: (W', NW) uint32 free cells of each slice; waypoints: (1, 1)
+    start: Any           # (2,) grid coords of the first vertex (canonical frame)
     goal: Any            # (2,) grid coords of the last vertex
     lb: Any              # (D,)
     ub: Any              # (D,)
-    base: Any            # (U, 2): column: (x of centre, unused); waypoints: base points
-    table: Any           # column+table: (W - 1, H, H) bool; else (1, 1, 1)
-    size: Any            # (2,) (W, H) float
+    base: Any            # (U, 2): column: (x of the slice centre, row of the start-goal line);
+                         #   waypoints: base points
+    seg_col: Any         # (U + 1,) int32: table slice of each segment (column)
+    seg_on: Any          # (U + 1,) bool: segment is real (False: padded, on the goal)
+    unit_on: Any         # (U,) bool: unit is real (False: padding, pinned to the goal row)
+    ends: Any            # (2,) int32: start row, goal row (column)
+    size: Any            # (2,) (W', H') float
     penalty: Any         # () float
-    chain_lo: Any = None  # (U, H, H) int16 nearest valid row <= r (or -1); else (1, 1, 1)
-    chain_hi: Any = None  # (U, H, H) int16 nearest valid row >= r (or H); else (1, 1, 1)
+
+
+SHARED = ("index", "table", "bits", "bits_t", "free_bits")
+PER_PROBLEM = tuple(f for f in Problem._fields if f not in SHARED)
+
+
+def unit_bucket(units: int, max_units: int) -> int:
+    """The padded unit count of a column problem: the smallest of ``max_units``,
+    ``ceil(max_units / 2)``, ``ceil(max_units / 4)``, ... (>= 4) that holds ``units``."""
+    sizes = [max_units]
+    while sizes[-1] > 4:
+        sizes.append(max(4, -(-sizes[-1] // 2)))
+    return min(s for s in sizes if s >= units)
+
+
+_DUMMY_INDEX = GridIndex.build(np.zeros((1, 1), bool))
 
 
 # --------------------------------------------------------------------------- host-side building
-def segment_table(index: GridIndex, width: int, height: int) -> np.ndarray:
-    """``table[j, r, s]``: the segment from the centre of cell (j, r) to (j + 1, s) is free
-    (exact :func:`segment_free`, float64)."""
-    j, r, s = np.meshgrid(np.arange(width - 1), np.arange(height), np.arange(height), indexing="ij")
-    a = np.stack([j + 0.5, r + 0.5], -1).reshape(-1, 2)
-    b = np.stack([j + 1.5, s + 0.5], -1).reshape(-1, 2)
-    out = np.empty(len(a), bool)
-    step = 1 << 16
-    for k in range(0, len(a), step):
-        out[k:k + step] = segment_free(index, a[k:k + step], b[k:k + step], max_columns=3)
-    return out.reshape(width - 1, height, height)
+def coarse_route(grid_map, start, goal) -> np.ndarray | None:
+    """The waypoint encoding's seed route: the 8-connected A* path (grid coords), or None."""
+    from ghho_jax.reference import astar
 
-
-def column_path_exists(table: np.ndarray, start_row: int, goal_row: int) -> bool:
-    """Is there a column-encoded path (one cell centre per column) from start to goal?"""
-    reach = np.zeros(table.shape[1], bool)
-    reach[start_row] = True
-    for j in range(table.shape[0]):
-        reach = (reach[:, None] & table[j]).any(axis=0)
-        if not reach.any():
-            return False
-    return bool(reach[goal_row])
-
-
-def chain_tables(table: np.ndarray, goal_row: int) -> tuple[np.ndarray, np.ndarray]:
-    """Tables of the chain repair (column encoding, see :func:`chain_repair`).
-
-    ``valid[u, p, s]``: unit ``u`` (column ``u + 1``) may take row ``s`` after row ``p`` in column
-    ``u``: the segment is free (``table[u, p, s]``) and some column path continues from
-    ``(u + 1, s)`` to the goal (backward reachability, so a row that is not a dead end).
-    Returns ``lo[u, p, r]`` = the largest valid ``s <= r`` (-1 if none) and ``hi[u, p, r]`` = the
-    smallest valid ``s >= r`` (H if none), int16; ``valid[u, p, r] == (lo[u, p, r] == r)``."""
-    cols, h, _ = table.shape
-    units = cols - 1
-    reach = np.zeros((units, h), bool)          # reach[u, s]: goal reachable from unit u at row s
-    reach[units - 1] = table[units, :, goal_row]
-    for u in range(units - 2, -1, -1):
-        reach[u] = (table[u + 1] & reach[u + 1][None, :]).any(axis=1)
-    valid = table[:units] & reach[:, None, :]    # (U, H, H)
-    rows = np.arange(h)
-    lo = np.maximum.accumulate(np.where(valid, rows, -1), axis=-1)
-    hi = np.minimum.accumulate(np.where(valid, rows, h)[..., ::-1], axis=-1)[..., ::-1]
-    dt = np.int16 if h < 32000 else np.int32
-    return lo.astype(dt), hi.astype(dt)
-
-
-def _dijkstra_route(index: GridIndex, occ: np.ndarray, start, goal) -> np.ndarray | None:
-    """8-connected shortest route between cell centres (fallback when ghho_jax.reference is
-    missing); a move is allowed iff the exact segment test says it is free."""
-    h, w = occ.shape
-    moves = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
-    ys, xs = np.mgrid[0:h, 0:w]
-    ok = {}
-    for dx, dy in moves:
-        a = np.stack([xs + 0.5, ys + 0.5], -1)
-        b = a + np.array([dx, dy], float)
-        inside = (xs + dx >= 0) & (xs + dx < w) & (ys + dy >= 0) & (ys + dy < h)
-        free = np.zeros((h, w), bool)
-        free[inside] = segment_free(index, a[inside], b[inside], max_columns=3)
-        ok[(dx, dy)] = free & ~occ
-    dist = np.full((h, w), np.inf)
-    prev = -np.ones((h, w, 2), int)
-    sx, sy = start
-    dist[sy, sx] = 0.0
-    heap = [(0.0, sx, sy)]
-    while heap:
-        d, x, y = heapq.heappop(heap)
-        if d > dist[y, x]:
-            continue
-        if (x, y) == tuple(goal):
-            break
-        for dx, dy in moves:
-            if ok[(dx, dy)][y, x]:
-                nx, ny = x + dx, y + dy
-                nd = d + math.hypot(dx, dy)
-                if nd < dist[ny, nx] - 1e-12:
-                    dist[ny, nx] = nd
-                    prev[ny, nx] = (x, y)
-                    heapq.heappush(heap, (nd, nx, ny))
-    gx, gy = goal
-    if not np.isfinite(dist[gy, gx]):
-        return None
-    cells = [(gx, gy)]
-    while cells[-1] != (sx, sy):
-        x, y = cells[-1]
-        cells.append(tuple(prev[y, x]))
-    return np.asarray(cells[::-1], float) + 0.5
-
-
-def coarse_route(grid_map, index: GridIndex, start, goal) -> np.ndarray | None:
-    """The waypoint encoding's seed route (grid coords), or None if the goal is unreachable."""
-    try:
-        from ghho_jax.reference import astar
-        astar = getattr(astar, "astar", astar)      # package function or module of that name
-    except ImportError:
-        astar = None
-    if callable(astar):
-        path, _ = astar(grid_map.occupancy, tuple(start), tuple(goal))
-        return None if path is None else np.asarray(path, float)
-    return _dijkstra_route(index, grid_map.occupancy, start, goal)
+    path, _ = astar(grid_map.occupancy, tuple(start), tuple(goal))
+    return None if path is None else np.asarray(path, float)
 
 
 def _resample(route: np.ndarray, count: int) -> np.ndarray:
@@ -237,60 +157,36 @@ def _resample(route: np.ndarray, count: int) -> np.ndarray:
     return np.stack([np.interp(targets, s, route[:, 0]), np.interp(targets, s, route[:, 1])], -1)
 
 
-def build(grid_map, start, goal, *, encoding: str = "auto", round_rows: bool = True,
-          waypoints: int | None = None, box: float | None = None, column_relative: bool = False,
-          index: GridIndex | None = None):
+def build(grid_map, start, goal, *, encoding: str = "column", waypoints: int | None = None,
+          box: float | None = None, column_relative: bool = False, clearance: float = 0.0,
+          index: GridIndex | None = None, pad: bool = True):
     """Build ``(spec, problem_numpy, info)`` for a map and start/goal cells (validated ints).
-    ``index``: the map's :class:`GridIndex` when the caller has it (problems of one map share it)."""
+
+    ``encoding``: "column" (default), "waypoints", or "auto" (column when a column path exists,
+    else waypoints: beyond the paper, as it falls back to an A* seed). ``info["frame"]`` is the
+    column frame (None for waypoints). Raises :class:`Unreachable` when the encoding has no
+    feasible path (column: no column path; waypoints: no route) and ``InputError`` for bad input.
+    ``pad``: pad the column units to :func:`unit_bucket` (False: exactly ``U``)."""
     if encoding not in ENCODINGS:
         raise InputError("encoding", encoding, f"must be one of {ENCODINGS}")
-    occ = grid_map.occupancy
+    occ = np.asarray(grid_map.occupancy, bool)
     h, w = occ.shape
     start = tuple(int(v) for v in start)
     goal = tuple(int(v) for v in goal)
+    clearance = cols.check_clearance(clearance)
+    if encoding in ("column", "auto"):
+        frame = cols.column_frame(occ.shape, start, goal)
+        table = cols.frame_table(occ, frame, clearance)
+        if cols.reachable(table, frame):
+            return _build_column(occ, frame, table, clearance, column_relative, pad)
+        if encoding == "column":
+            raise Unreachable("encoding", "column", cols.no_column_path_reason(frame, clearance))
+    if clearance > 0:
+        raise InputError("clearance", clearance, "the waypoints encoding supports clearance 0 only")
     index = GridIndex.build(occ) if index is None else index
-    info: dict[str, Any] = {}
-    column_ok = (w >= 3 and {start[0], goal[0]} == {0, w - 1} and start[0] != goal[0])
-    if encoding == "column" and not column_ok:
-        raise InputError("encoding", "column",
-                         f"map too small (W={w} < 3) or start/goal not in the first/last column "
-                         f"(start={start}, goal={goal}, W={w}) for the column encoding")
-    table = None
-    if column_ok and encoding in ("column", "auto"):
-        reverse = start[0] == w - 1
-        s, g = (goal, start) if reverse else (start, goal)
-        use_table = round_rows and (w - 1) * h * h <= TABLE_MAX_ENTRIES
-        if use_table or encoding == "auto":
-            table = segment_table(index, w, h)
-        if encoding == "auto" and not column_path_exists(table, s[1], g[1]):
-            info["auto"] = "no column path: waypoints"
-        else:
-            units = w - 2
-            chain = use_table and units * h * h <= CHAIN_MAX_ENTRIES
-            spec = Spec("column", units, 1, use_table, round_rows, 3, reverse, column_relative,
-                        chain)
-            if chain:
-                lo_t, hi_t = chain_tables(table, g[1])
-            else:
-                lo_t = hi_t = np.zeros((1, 1, 1), np.int16)
-            xs = np.arange(1, w - 1) + 0.5
-            line = s[1] + (g[1] - s[1]) * (xs - 0.5 - s[0]) / (g[0] - s[0])   # row of the line
-            lo, hi = (-(h - 1.0), h - 1.0) if column_relative else (0.0, h - 1.0)
-            diag = math.hypot(1.0, h)
-            prob = Problem(index=index, start=np.array(s, float) + 0.5,
-                           goal=np.array(g, float) + 0.5,
-                           lb=np.full(units, lo), ub=np.full(units, hi),
-                           base=np.stack([xs, line], -1),
-                           table=table if use_table else np.zeros((1, 1, 1), bool),
-                           size=np.array([w, h], float),
-                           penalty=np.array((units + 1) * diag + 1.0),
-                           chain_lo=lo_t, chain_hi=hi_t)
-            info["encoding"] = "column"
-            return spec, prob, info
-    # ---- waypoints
-    route = coarse_route(grid_map, index, start, goal)
+    route = coarse_route(grid_map, start, goal)
     if route is None:
-        raise Unreachable("goal", goal, "is not reachable from the start (no coarse route)")
+        raise Unreachable("goal", goal, "is not reachable from the start (no A* route)")
     length = float(np.hypot(*np.diff(route, axis=0).T).sum()) if len(route) > 1 else 0.0
     if waypoints is None:
         # one unit per ~4 cells of route, rounded up to a multiple of 4: problems of one map then
@@ -310,25 +206,70 @@ def build(grid_map, start, goal, *, encoding: str = "auto", round_rows: bool = T
     max_seg = min(spacing + 2 * r * math.sqrt(2.0), diag)
     max_columns = 8 * int(math.ceil((min(spacing + 2 * r, w) + 3) / 8))   # few distinct shapes
     max_columns = None if max_columns >= w + 2 else max_columns
-    prob = Problem(index=index, start=np.array(start, float) + 0.5, goal=np.array(goal, float) + 0.5,
+    none = np.zeros((1, 1, 1), np.uint32)
+    prob = Problem(index=index, table=np.zeros((1, 1, 1), bool), bits=none, bits_t=none,
+                   free_bits=np.zeros((1, 1), np.uint32),
+                   start=np.array(start, float) + 0.5, goal=np.array(goal, float) + 0.5,
                    lb=np.full(2 * units, -r), ub=np.full(2 * units, r), base=base,
-                   table=np.zeros((1, 1, 1), bool), size=np.array([w, h], float),
-                   penalty=np.array((units + 1) * max(max_seg, diag) + 1.0),
-                   chain_lo=np.zeros((1, 1, 1), np.int16), chain_hi=np.zeros((1, 1, 1), np.int16))
-    spec = Spec("waypoints", units, 2, False, round_rows, max_columns, False)
-    info.update(encoding="waypoints", route_length=length, box=r)
-    return spec, prob, info
+                   seg_col=np.zeros(units + 1, np.int32), seg_on=np.ones(units + 1, bool),
+                   unit_on=np.ones(units, bool), ends=np.zeros(2, np.int32),
+                   size=np.array([w, h], float),
+                   penalty=np.array((units + 1) * max(max_seg, diag) + 1.0))
+    spec = Spec("waypoints", units, 2, max_columns)
+    return spec, prob, {"encoding": "waypoints", "route_length": length, "box": r, "frame": None}
+
+
+def _build_column(occ, frame, table, clearance, relative, pad):
+    hc, wc = frame.shape
+    (sx, sy), (gx, gy) = frame.start, frame.goal
+    real = frame.units
+    units = unit_bucket(real, max(wc - 2, 1)) if pad and real > 0 else real
+    u = np.arange(units)
+    on = u < real
+    xs = np.where(on, sx + 1 + u + 0.5, gx + 0.5)
+    line = np.where(on, sy + (gy - sy) * (u + 1) / (gx - sx), gy)
+    k = np.arange(units + 1)
+    seg_on = k <= real
+    lo, hi = (-(hc - 1.0), hc - 1.0) if relative else (0.0, hc - 1.0)
+    diag = math.hypot(1.0, hc)
+    bits, bits_t, free_bits = _column_bits(table, occ, frame, clearance)
+    prob = Problem(index=_DUMMY_INDEX, table=table, bits=bits, bits_t=bits_t, free_bits=free_bits,
+                   start=np.array([sx + 0.5, sy + 0.5]), goal=np.array([gx + 0.5, gy + 0.5]),
+                   lb=np.full(units, lo), ub=np.full(units, hi), base=np.stack([xs, line], -1),
+                   seg_col=np.where(seg_on, sx + k, 0).astype(np.int32), seg_on=seg_on,
+                   unit_on=on, ends=np.array([sy, gy], np.int32), size=np.array([wc, hc], float),
+                   penalty=np.array((units + 1) * diag + 1.0))
+    spec = Spec("column", units, 1, None, bool(relative))
+    return spec, prob, {"encoding": "column", "frame": frame, "units_real": real,
+                        "transpose": frame.transpose}
+
+
+_BITS: dict[Any, Any] = {}
+
+
+def _column_bits(table, occ, frame, clearance):
+    """The bit-word row sets of a frame's table (memoised per table)."""
+    key = (id(table), frame.transpose, float(clearance))
+    if key not in _BITS or _BITS[key][0] is not table:
+        if len(_BITS) >= 16:
+            _BITS.clear()
+        free = cols.free_cells(cols.canonical(occ, frame.transpose), clearance)
+        _BITS[key] = (table, pack_bits(table), pack_bits(np.swapaxes(table, 1, 2)), pack_bits(free))
+    return _BITS[key][1:]
 
 
 def device_dtypes(prob: Problem) -> Problem:
     """``prob`` as host (NumPy) arrays of the dtypes the jitted planners take (float32 geometry,
-    bool table, int16 chain tables, the index's int32 tables): what batched calls stack and
-    shard, with no JAX array made per problem (``to_jax`` of 1000 problems cost ~2.5 s)."""
+    bool tables, int32 indices): what batched calls stack and shard, with no JAX array made per
+    problem."""
     f32 = np.float32
     index = prob.index._replace(size=np.asarray(prob.index.size, f32))
-    return Problem(index, *(np.asarray(a, f32) for a in prob[1:6]), np.asarray(prob.table, bool),
-                   np.asarray(prob.size, f32), np.asarray(prob.penalty, f32),
-                   np.asarray(prob.chain_lo), np.asarray(prob.chain_hi))
+    return Problem(index, np.asarray(prob.table, bool), np.asarray(prob.bits, np.uint32),
+                   np.asarray(prob.bits_t, np.uint32), np.asarray(prob.free_bits, np.uint32),
+                   *(np.asarray(getattr(prob, f), f32) for f in ("start", "goal", "lb", "ub", "base")),
+                   np.asarray(prob.seg_col, np.int32), np.asarray(prob.seg_on, bool),
+                   np.asarray(prob.unit_on, bool), np.asarray(prob.ends, np.int32),
+                   np.asarray(prob.size, f32), np.asarray(prob.penalty, f32))
 
 
 def to_jax(prob: Problem) -> Problem:
@@ -338,54 +279,96 @@ def to_jax(prob: Problem) -> Problem:
     return jax.tree.map(jax.numpy.asarray, device_dtypes(prob))
 
 
+# --------------------------------------------------------------------------- column: rows
+def _xp(xp):
+    if xp is None:
+        import jax.numpy as xp
+    return xp
+
+
+def gene_rows(spec: Spec, prob: Problem, x: Any, xp: Any = None) -> Any:
+    """Column genes (..., U) -> integer canonical rows (..., U) (rounded, clipped to the map;
+    padded units on the goal row)."""
+    xp = _xp(xp)
+    y = x + prob.base[:, 1] if spec.relative else x
+    h = prob.table.shape[1]
+    r = xp.clip(xp.round(y), 0, h - 1).astype(xp.int32)
+    return xp.where(prob.unit_on, r, prob.ends[1])
+
+
+def rows_genes(spec: Spec, prob: Problem, rows: Any) -> Any:
+    """Integer rows -> the genes that decode to them (inverse of :func:`gene_rows`)."""
+    g = rows.astype(prob.lb.dtype)
+    return g - prob.base[:, 1] if spec.relative else g
+
+
+def _full_rows(prob: Problem, rows: Any, xp: Any) -> Any:
+    lead = rows.shape[:-1]
+    s = xp.broadcast_to(prob.ends[0], lead + (1,)).astype(rows.dtype)
+    g = xp.broadcast_to(prob.ends[1], lead + (1,)).astype(rows.dtype)
+    return xp.concatenate([s, rows, g], axis=-1)
+
+
+def rows_ok(prob: Problem, rows: Any, xp: Any = None) -> Any:
+    """(..., U) rows -> (..., U + 1) segment-free flags (table lookups; padded segments free)."""
+    xp = _xp(xp)
+    full = _full_rows(prob, rows, xp)
+    if xp is np:
+        return prob.table[prob.seg_col, full[..., :-1], full[..., 1:]] | ~prob.seg_on
+    _, h, _ = prob.table.shape
+    flat = (prob.seg_col * h + full[..., :-1]) * h + full[..., 1:]
+    return _gather(prob.table, flat) | ~prob.seg_on
+
+
+def rows_length(prob: Problem, rows: Any, xp: Any = None) -> Any:
+    """Length (cells) of the column path of ``rows``: every real segment spans one slice."""
+    xp = _xp(xp)
+    d = xp.diff(_full_rows(prob, rows, xp), axis=-1).astype(prob.penalty.dtype)
+    return xp.where(prob.seg_on, xp.sqrt(1.0 + d * d), 0.0).sum(-1)
+
+
+def rows_fitness(prob: Problem, rows: Any, xp: Any = None) -> tuple[Any, Any]:
+    """``(F, n_bad)`` of column rows (..., U)."""
+    xp = _xp(xp)
+    nbad = (~rows_ok(prob, rows, xp)).sum(-1)
+    return rows_length(prob, rows, xp) + prob.penalty * nbad, nbad
+
+
 # --------------------------------------------------------------------------- decoding + fitness
 def _unit_points(spec: Spec, prob: Problem, genes: Any, xp: Any, units: Any = None) -> Any:
-    """genes (..., U, G) -> vertices (..., U, 2); with ``units`` (K,) unit indices, genes
-    (..., K, G) of those units."""
+    """Waypoint genes (..., U, 2) -> vertices (..., U, 2); with ``units`` (K,) unit indices,
+    genes (..., K, 2) of those units."""
     base = prob.base if units is None else prob.base[units]
-    if spec.kind == "column":
-        rows = genes[..., 0]
-        if spec.relative:
-            rows = xp.clip(rows + base[:, 1], 0.0, prob.size[1] - 1.0)
-        rows = xp.round(rows) if spec.round_rows else xp.round(rows * LATTICE) / LATTICE
-        x = xp.broadcast_to(base[:, 0], rows.shape)
-        return xp.stack([x, rows + 0.5], -1)
     pts = xp.round((base + genes) * LATTICE) / LATTICE
     return xp.clip(pts, 0.0, prob.size)
 
 
 def decode(spec: Spec, prob: Problem, x: Any, xp: Any = None) -> Any:
-    """Genes (..., D) -> polyline (..., U + 2, 2) from start to goal (grid coords)."""
-    if xp is None:
-        import jax.numpy as xp
+    """Genes (..., D) -> polyline (..., U + 2, 2) from start to goal (canonical grid coords)."""
+    xp = _xp(xp)
     x = xp.asarray(x)
-    genes = x.reshape(x.shape[:-1] + (spec.units, spec.genes_per_unit))
-    mid = _unit_points(spec, prob, genes, xp)
+    if spec.kind == "column":
+        rows = gene_rows(spec, prob, x, xp)
+        mid = xp.stack([xp.broadcast_to(prob.base[:, 0], rows.shape).astype(prob.base.dtype),
+                        rows.astype(prob.base.dtype) + 0.5], -1)
+    else:
+        genes = x.reshape(x.shape[:-1] + (spec.units, spec.genes_per_unit))
+        mid = _unit_points(spec, prob, genes, xp)
     lead = mid.shape[:-2]
     s = xp.broadcast_to(prob.start, lead + (1, 2)).astype(mid.dtype)
     g = xp.broadcast_to(prob.goal, lead + (1, 2)).astype(mid.dtype)
     return xp.concatenate([s, mid, g], axis=-2)
 
 
-def _rows(spec: Spec, prob: Problem, pts: Any, xp: Any) -> Any:
-    return xp.floor(pts[..., 1]).astype(xp.int32)
-
-
-def _seg_free(spec: Spec, prob: Problem, a: Any, b: Any, col: Any, xp: Any) -> Any:
-    """Free flags of segments a -> b (..., 2); ``col`` = column of ``a`` (column+table only)."""
-    if spec.use_table:
-        ra = xp.floor(a[..., 1]).astype(xp.int32)
-        rb = xp.floor(b[..., 1]).astype(xp.int32)
-        return prob.table[col, ra, rb]
+def _seg_free(spec: Spec, prob: Problem, a: Any, b: Any, xp: Any) -> Any:
+    """Waypoint segments a -> b (..., 2): exact windowed test."""
     return segment_free(prob.index, a, b, xp=xp, max_columns=spec.max_columns)
 
 
 def segments_ok(spec: Spec, prob: Problem, pts: Any, xp: Any = None) -> Any:
-    """(..., U + 2, 2) polyline -> (..., U + 1) segment-free flags."""
-    if xp is None:
-        import jax.numpy as xp
-    cols = xp.arange(spec.units + 1)
-    return _seg_free(spec, prob, pts[..., :-1, :], pts[..., 1:, :], cols, xp)
+    """Waypoints: (..., U + 2, 2) polyline -> (..., U + 1) segment-free flags."""
+    xp = _xp(xp)
+    return _seg_free(spec, prob, pts[..., :-1, :], pts[..., 1:, :], xp)
 
 
 def _length(pts: Any, xp: Any) -> Any:
@@ -395,16 +378,16 @@ def _length(pts: Any, xp: Any) -> Any:
 
 def fitness(spec: Spec, prob: Problem, x: Any, xp: Any = None) -> tuple[Any, Any]:
     """``(F, n_bad)`` of genes (..., D): length + penalty * colliding segments (module docstring)."""
-    if xp is None:
-        import jax.numpy as xp
+    xp = _xp(xp)
+    if spec.kind == "column":
+        return rows_fitness(prob, gene_rows(spec, prob, xp.asarray(x), xp), xp)
     pts = decode(spec, prob, x, xp)
     nbad = (~segments_ok(spec, prob, pts, xp)).sum(-1)
     return _length(pts, xp) + prob.penalty * nbad, nbad
 
 
 def fitness_with_flags(spec: Spec, prob: Problem, x: Any, ok: Any) -> Any:
-    """:func:`fitness`'s F of genes (..., D) whose segment-free flags ``ok`` (..., U + 1) are known
-    (from :func:`repair_many`)."""
+    """:func:`fitness`'s F of waypoint genes (..., D) whose segment flags ``ok`` are known."""
     import jax.numpy as jnp
 
     return _length(decode(spec, prob, x, jnp), jnp) + prob.penalty * (~ok).sum(-1)
@@ -416,39 +399,283 @@ def clip(prob: Problem, x: Any) -> Any:
     return jnp.clip(x, prob.lb, prob.ub)
 
 
-def _unit_draws(key: Any, unit: Any, tries: int, genes_per_unit: int) -> Any:
-    """The ``(tries, G)`` uniform draws in [-1, 1) of one unit at one stage: their own key,
-    ``fold_in(stage key, unit)``, so a unit's draws do not depend on which units are drawn."""
+# --------------------------------------------------------------------------- column: mutation
+def pack_bits(b: np.ndarray) -> np.ndarray:
+    """Bool (..., H) -> uint32 words (..., ceil(H / 32)): bit ``k`` of word ``w`` = ``b[32 w + k]``
+    (the row sets the mutation draws from; one word holds 32 rows)."""
+    b = np.asarray(b, bool)
+    h = b.shape[-1]
+    nw = max(1, -(-h // 32))
+    pad = np.zeros(b.shape[:-1] + (nw * 32 - h,), bool)
+    bits = np.concatenate([b, pad], -1).reshape(b.shape[:-1] + (nw, 32)).astype(np.uint64)
+    return (bits << np.arange(32, dtype=np.uint64)).sum(-1).astype(np.uint32)
+
+
+def _select_bit(v: Any, k: Any) -> Any:
+    """Position of the ``k``-th (0-based) set bit of uint32 ``v`` (binary search on popcounts)."""
     import jax
+    import jax.numpy as jnp
 
-    return jax.random.uniform(jax.random.fold_in(key, unit), (tries, genes_per_unit),
-                              minval=-1.0, maxval=1.0)
+    pos = jnp.zeros(v.shape, jnp.int32)
+    for width in (16, 8, 4, 2, 1):
+        low = jax.lax.population_count(v & jnp.uint32((1 << width) - 1)).astype(jnp.int32)
+        go = k >= low
+        k = jnp.where(go, k - low, k)
+        v = jnp.where(go, v >> width, v)
+        pos = pos + jnp.where(go, width, 0)
+    return pos
 
 
-def repair(spec: Spec, prob: Problem, x: Any, key: Any, tries: int) -> Any:
-    """Hard-constraint mutation (Sec. 2.2.3): re-draw colliding units (module docstring).
+def _word(words: Any, w: Any) -> Any:
+    """``words[..., w]`` for a traced word index ``w`` (...,): a select over the few words."""
+    import jax.numpy as jnp
 
-    ``x``: (D,) genes of one individual; :func:`repair_many` of that one row, in one round.
-    Planners call :func:`repair_many` on the whole population: the same genes (a test pins it)."""
-    return repair_many(spec, prob, x[None], key[None], tries)[0][0]
+    out = words[..., 0]
+    for i in range(1, words.shape[-1]):
+        out = jnp.where(w == i, words[..., i], out)
+    return out
 
 
-def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots: int = 0) -> tuple[Any, Any]:
-    """:func:`repair` of every row of ``x`` (M, D) with ``keys[i]`` (M,), and the segment-free
-    flags (M, U + 1) of the result.
+def bit_test(words: Any, row: Any) -> Any:
+    """Is ``row`` (...,) in the row set ``words`` (..., NW)?"""
+    import jax.numpy as jnp
+
+    v = _word(words, row // 32)
+    return ((v >> (row % 32).astype(jnp.uint32)) & jnp.uint32(1)) == 1
+
+
+def pick_random(words: Any, s: Any) -> tuple[Any, Any]:
+    """A row drawn uniformly from each row set ``words`` (..., NW) uint32 (``s``: a
+    :mod:`ghho_jax.planners.rng` stream). Returns (row int32, set non-empty)."""
+    import jax
+    import jax.numpy as jnp
+
+    counts = jax.lax.population_count(words).astype(jnp.int32)          # (..., NW)
+    total = counts.sum(-1)
+    k = jnp.floor(rng.uniform(s, total.shape) * total).astype(jnp.int32)
+    k = jnp.minimum(k, jnp.maximum(total - 1, 0))
+    w = jnp.zeros(k.shape, jnp.int32)
+    v = words[..., 0]
+    before = jnp.zeros(k.shape, jnp.int32)
+    acc = counts[..., 0]
+    for i in range(1, words.shape[-1]):                    # first word whose running count > k
+        go = k >= acc
+        w = jnp.where(go, i, w)
+        v = jnp.where(go, words[..., i], v)
+        before = jnp.where(go, acc, before)
+        acc = acc + counts[..., i]
+    return (32 * w + _select_bit(v, k - before)).astype(jnp.int32), total > 0
+
+
+def pick_nearest(words: Any, target: Any) -> tuple[Any, Any]:
+    """The row of each set ``words`` (..., NW) nearest to ``target`` (..., float; ties: the lower
+    row). Returns (row int32, set non-empty)."""
+    import jax
+    import jax.numpy as jnp
+
+    nw = words.shape[-1]
+    t = jnp.clip(jnp.floor(target), -1, 32 * nw).astype(jnp.int32)      # rows <= t | rows > t
+    best_lo = jnp.full(t.shape, -1, jnp.int32)                          # highest set row <= t
+    best_hi = jnp.full(t.shape, 32 * nw, jnp.int32)                     # lowest set row > t
+    for w in range(nw):
+        v = words[..., w]
+        n_lo = jnp.clip(t - 32 * w + 1, 0, 32)                          # bits 0 .. n_lo-1 are <= t
+        mask_lo = jnp.where(n_lo >= 32, jnp.uint32(0xFFFFFFFF),
+                            (jnp.uint32(1) << n_lo.astype(jnp.uint32)) - jnp.uint32(1))
+        lo = v & mask_lo
+        hi = v & ~mask_lo
+        has_lo = lo != 0
+        best_lo = jnp.where(has_lo, 32 * w + 31 - jax.lax.clz(lo).astype(jnp.int32), best_lo)
+        low_bit = hi & (~hi + jnp.uint32(1))
+        first_hi = 32 * w + 31 - jax.lax.clz(low_bit).astype(jnp.int32)
+        best_hi = jnp.where((hi != 0) & (best_hi == 32 * nw), first_hi, best_hi)
+    d_lo = jnp.where(best_lo >= 0, target - best_lo, jnp.inf)
+    d_hi = jnp.where(best_hi < 32 * nw, best_hi - target, jnp.inf)
+    row = jnp.where(d_hi < d_lo, best_hi, best_lo)
+    return row.astype(jnp.int32), jnp.isfinite(jnp.minimum(d_lo, d_hi))
+
+
+def bit_rows(words: Any, h: int) -> Any:
+    """Unpack row sets (..., NW) -> bool (..., H) (tests and diagnostics)."""
+    import jax.numpy as jnp
+
+    k = jnp.arange(h)
+    return ((words[..., k // 32] >> (k % 32).astype(jnp.uint32)) & jnp.uint32(1)) == 1
+
+
+def _flat_get(flat: Any, table: Any) -> Any:
+    return table.reshape(-1).at[flat].get(mode="promise_in_bounds")
+
+
+def _gather(table: Any, flat: Any) -> Any:
+    """``table.reshape(-1)[flat]`` (indices in bounds by construction), fenced: on the CPU a
+    gather fused with its neighbours runs them as scalar loops (:mod:`ghho_jax.fence`)."""
+    from ghho_jax.fence import fenced
+
+    return fenced(_flat_get)(flat, table)
+
+
+def _gather_words(table: Any, col: Any, row: Any) -> Any:
+    """``table[col, row]`` (..., NW) as one flat gather."""
+    import jax.numpy as jnp
+
+    _, h, nw = table.shape
+    flat = (col * h + row)[..., None] * nw + jnp.arange(nw, dtype=jnp.int32)
+    return _gather(table, flat)
+
+
+def _interleave(even: Any, odd: Any) -> Any:
+    """(..., K) and (..., K) -> (..., 2K): even[..., 0], odd[..., 0], even[..., 1], ..."""
+    import jax.numpy as jnp
+
+    return jnp.stack([even, odd], -1).reshape(even.shape[:-1] + (2 * even.shape[-1],))
+
+
+def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: str = "random",
+                rounds: int = 4, target: Any = None) -> tuple[Any, Any]:
+    """Hard-constraint mutation of column rows (M, U) (module docstring): re-draw the failed
+    dimensions only, even then odd, until feasible or ``rounds`` pairs of passes. ``target``
+    (M, U) float: the genes' rows before rounding (``pick="nearest"``). Row sets are bit words
+    (``Problem.bits``): a pass gathers a few words per dimension of its parity, and the segment
+    flags of a re-drawn dimension are read from the same words (both neighbours are fixed during
+    the pass), so no table lookup is repeated. Returns (rows, ok (M, U + 1) segment flags of the
+    result)."""
+    import jax
+    import jax.numpy as jnp
+
+    m, u = rows.shape
+    u2 = u + (u % 2)                               # an even count: parity = a reshape
+    pad1 = u2 - u
+    on = jnp.concatenate([prob.unit_on, jnp.zeros(pad1, bool)]).reshape(-1, 2)
+    seg_col = jnp.concatenate([prob.seg_col, jnp.zeros(pad1, jnp.int32)])   # (U2 + 1,)
+    cols_l = seg_col[:-1].reshape(-1, 2)           # unit u's left segment slice
+    cols_r = seg_col[1:].reshape(-1, 2)
+    nfree = prob.free_bits.shape[0]
+    free = prob.free_bits[jnp.minimum(seg_col[:-1] + 1, nfree - 1)].reshape(-1, 2, prob.free_bits.shape[-1])
+    goal = prob.ends[1]
+    if target is None:
+        target = rows.astype(jnp.float32)
+    if pad1:
+        rows = jnp.concatenate([rows, jnp.full((m, 1), goal, rows.dtype)], 1)
+        target = jnp.concatenate([target, jnp.full((m, 1), 0.0, target.dtype)], 1)
+    tgt = target.reshape(m, -1, 2)
+    ok = rows_ok(prob, rows[:, :u], jnp)
+    if pad1:
+        ok = jnp.concatenate([ok, jnp.ones((m, 1), bool)], 1)              # (M, U2 + 1)
+
+    def one_pass(rows, ok, sp, p, i):
+        full = _full_rows(prob, rows, jnp)                                # (M, U2 + 2)
+        left = full[:, :-2].reshape(m, -1, 2)[..., p]
+        right = full[:, 2:].reshape(m, -1, 2)[..., p]
+        cur = rows.reshape(m, -1, 2)
+        okl = ok[:, :-1].reshape(m, -1, 2)[..., p]
+        okr = ok[:, 1:].reshape(m, -1, 2)[..., p]
+        fail = ~(okl & okr) & on[:, p]
+        a = _gather_words(prob.bits, cols_l[:, p], left)                   # rows s: left -> s
+        b = _gather_words(prob.bits_t, cols_r[:, p], right)                # rows s: s -> right
+        if pool != "free":
+            both = a & b
+            if pool == "both":
+                side = a
+            elif pool == "both-either":
+                side = a | b
+            elif pool == "both-alt":
+                side = jnp.where(i % 2 == 0, a, b)
+            else:   # both-rand
+                side = jnp.where((rng.bits(rng.fold(sp, 7), a.shape[:-1]) & 1)[..., None] == 0, a, b)
+            cand = jnp.where((both != 0).any(-1, keepdims=True), both, side)
+            cand = jnp.where((cand != 0).any(-1, keepdims=True), cand, free[None, :, p])
+        else:
+            cand = jnp.broadcast_to(free[None, :, p], a.shape)
+        # fenced: the picked rows feed several consumers (and the next pass); fused, XLA's CPU
+        # backend recomputes the pick in each of them
+        from ghho_jax.fence import fenced
+        if pick == "random":
+            new, has = fenced(pick_random)(cand, sp)
+        else:
+            new, has = fenced(pick_nearest)(cand, tgt[..., p])
+        change = fail & has
+        new = jnp.where(change, new, cur[..., p])
+        nl = jnp.where(change, bit_test(a, new), okl)
+        nr = jnp.where(change, bit_test(b, new), okr)
+        rows = _interleave(new, cur[..., 1]) if p == 0 else _interleave(cur[..., 0], new)
+        if p == 0:      # segments 0 .. U2 - 1 are the even units' left/right ones
+            ok = jnp.concatenate([_interleave(nl, nr), ok[:, -1:]], 1)
+        else:           # segments 1 .. U2 are the odd units' left/right ones
+            ok = jnp.concatenate([ok[:, :1], _interleave(nl, nr)], 1)
+        return rows, ok
+
+    def cond(c):
+        i, _, ok = c
+        return (i < rounds) & ~ok.all()
+
+    def body(c):
+        i, rows, ok = c
+        rows, ok = one_pass(rows, ok, rng.fold(s, 2 * i), 0, i)
+        rows, ok = one_pass(rows, ok, rng.fold(s, 2 * i + 1), 1, i)
+        return i + 1, rows, ok
+
+    _, rows, ok = jax.lax.while_loop(cond, body, (jnp.int32(0), rows, ok))
+    return rows[:, :u], ok[:, :u + 1]
+
+
+def random_walk_rows(prob: Problem, s: Any, n: int, tries: int = 8) -> tuple[Any, Any]:
+    """``n`` random column paths (n, U) for the baselines' re-draw of infeasible individuals: row
+    ``u`` uniform among the rows with a free segment from vertex ``u`` (the last real one also
+    free to the goal); ``tries`` walks per path, the first that reaches the goal is kept (no
+    look-ahead, no exact planner). Returns (rows, found (n,))."""
+    import jax
+    import jax.numpy as jnp
+
+    u = prob.unit_on.shape[0]
+    last = prob.unit_on & ~jnp.concatenate([prob.unit_on[1:], jnp.zeros(1, bool)])
+    to_goal = prob.bits_t[prob.seg_col[1:], prob.ends[1]]               # (U, NW): s -> goal
+    walks = n * tries
+
+    def body(c, inp):
+        prev, alive = c
+        j, on, is_last, goal_ok, k = inp
+        cand = prob.bits[j, prev]                                        # (walks, NW)
+        cand = jnp.where(is_last, cand & goal_ok[None], cand)
+        row, has = pick_random(cand, rng.fold(s, k))
+        row = jnp.where(on, row, prob.ends[1])
+        alive = alive & (has | ~on)
+        return (row, alive), row
+
+    init = (jnp.full((walks,), prob.ends[0], jnp.int32), jnp.ones((walks,), bool))
+    (_, alive), rows = jax.lax.scan(body, init, (prob.seg_col[:-1], prob.unit_on, last,
+                                                 to_goal, jnp.arange(u)))
+    rows = rows.T.reshape(n, tries, u)
+    alive = alive.reshape(n, tries)
+    first = jnp.argmax(alive, axis=1)
+    return rows[jnp.arange(n), first], alive.any(axis=1)
+
+
+# --------------------------------------------------------------------------- waypoints: repair
+def _unit_draws(s: Any, hawk: Any, unit: Any, tries: int, genes_per_unit: int) -> Any:
+    """The ``(tries, G)`` uniform draws in [-1, 1) of one unit of one hawk at one stage (stream
+    ``s``): their own stream, so a unit's draws do not depend on which units are drawn."""
+    return rng.uniform(rng.fold(rng.fold(s, hawk), unit), (tries, genes_per_unit),
+                       minval=-1.0, maxval=1.0)
+
+
+def repair(spec: Spec, prob: Problem, x: Any, s: Any, tries: int) -> Any:
+    """Waypoint encoding's mutation of one individual ``x`` (D,): :func:`repair_many` of that row."""
+    return repair_many(spec, prob, x[None], s, tries)[0][0]
+
+
+def repair_many(spec: Spec, prob: Problem, x: Any, s: Any, tries: int, slots: int = 0) -> tuple[Any, Any]:
+    """Waypoint encoding: re-draw the colliding units of every row of ``x`` (M, D) (stream
+    ``s``); returns the genes and the segment-free flags (M, U + 1) of the result.
 
     Three stages: (1) units whose own vertex lies on a blocked cell, then red-black over units
     with a colliding segment, (2) even and (3) odd units. A unit that needs a re-draw tries
     ``tries`` of them (draw ``i`` uniform within ``i / tries`` of the box width around its current
     value, from the unit's own key ``fold_in(stage key, unit)``) and takes the first whose two
-    segments are free: the smallest change found. Only those units are drawn and tested -- 3-9 %
-    of the units of a GHHO population on paper-50 (20 hawks, 16 units), whose re-draw tests were
-    ~94 % of an iteration when every unit did them. Per stage their indices are gathered
-    (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U in one round); a
-    ``fori_loop`` runs as many rounds as the stage needs, so no unit is skipped, and every round
-    reads the stage's starting genes, so the round width never changes the result. The segment
-    flags are computed once, after the vertex stage: a red-black stage changes only units whose
-    two neighbours stay, and a changed unit's two segments were just tested free."""
+    segments are free; if none is, it keeps its value. Only those units are drawn and tested:
+    their indices are gathered (``jnp.nonzero``) and handled ``slots`` at a time (0: all M * U in
+    one round); a ``fori_loop`` runs as many rounds as the stage needs, and every round reads the
+    stage's starting genes, so the round width never changes the result."""
     import jax
     import jax.numpy as jnp
 
@@ -459,12 +686,11 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
     padded = width * ((total + width - 1) // width)
     lb = prob.lb.reshape(u, g)
     ub = prob.ub.reshape(u, g)
-    cols = jnp.arange(u)
-    stage_keys = jax.vmap(lambda k: jax.random.split(k, 3))(keys)              # (M, 3)
+    cols_u = jnp.arange(u)
+    stage_s = [rng.fold(s, i) for i in range(3)]
     radius = (jnp.arange(1, tries + 1, dtype=jnp.float32) / tries)[:, None, None] * (ub - lb)
 
     def redraw(genes, pts, need, stage):
-        """Genes after re-drawing the units in ``need`` (M, U), and which of them changed."""
         flat = need.reshape(-1)
         order = jnp.nonzero(flat, size=padded, fill_value=total)[0]
 
@@ -473,14 +699,13 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
             valid = f < total
             fc = jnp.minimum(f, total - 1)
             hawk, unit = fc // u, fc % u
-            draws = jax.vmap(lambda k, c: _unit_draws(k, c, tries, g), out_axes=1)(
-                stage_keys[hawk, stage], unit)                                 # (tries, K, G)
+            draws = jax.vmap(lambda h_, c: _unit_draws(stage_s[stage], h_, c, tries, g),
+                             out_axes=1)(hawk, unit)                           # (tries, K, G)
             cand = jnp.clip(genes[hawk, unit][None] + draws * radius[:, unit], lb[unit], ub[unit])
             cpts = _unit_points(spec, prob, cand, jnp, units=unit)             # (tries, K, 2)
             left = jnp.broadcast_to(pts[hawk, unit], cpts.shape)
             right = jnp.broadcast_to(pts[hawk, unit + 2], cpts.shape)
-            cok = (_seg_free(spec, prob, left, cpts, unit, jnp)
-                   & _seg_free(spec, prob, cpts, right, unit + 1, jnp))        # (tries, K)
+            cok = (_seg_free(spec, prob, left, cpts, jnp) & _seg_free(spec, prob, cpts, right, jnp))
             pick = jnp.take_along_axis(cand, jnp.argmax(cok, axis=0)[None, :, None], axis=0)[0]
             row = jnp.where(valid & cok.any(axis=0), hawk, m)                  # m: dropped
             new, changed = out
@@ -500,7 +725,7 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
     ok = segments_ok(spec, prob, pts, jnp)                                    # (M, U + 1)
     pad = jnp.zeros((m, 1), bool)
     for stage in (1, 2):
-        need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols % 2) == stage - 1)[None]
+        need = ~(ok[:, :-1] & ok[:, 1:]) & ((cols_u % 2) == stage - 1)[None]
         genes, changed = redraw(genes, pts, need, stage)
         ok = ok | jnp.concatenate([changed, pad], 1) | jnp.concatenate([pad, changed], 1)
         if stage == 1:
@@ -508,79 +733,40 @@ def repair_many(spec: Spec, prob: Problem, x: Any, keys: Any, tries: int, slots:
     return genes.reshape(m, -1), ok
 
 
-REPAIR_PICKS = ("nearest", "random")
-
-
-def chain_repair(spec: Spec, prob: Problem, x: Any, key: Any = None, pick: str = "nearest") -> Any:
-    """Hard-constraint mutation for the column encoding with a segment table (``spec.chain``):
-    one left-to-right pass over the units (``lax.scan`` over columns, batched over any leading
-    axes of ``x``: (..., D) -> (..., D)).
-
-    Unit ``u`` (the row of column ``u + 1``) *failed* if the segment from the previous, already
-    final vertex to it collides, or if it is a dead end (no free column path from it to the goal,
-    so some later segment must collide whatever the later genes are). Only failed units are
-    mutated: their row is re-drawn among the *valid* rows (free segment from the previous vertex,
-    not a dead end; :func:`chain_tables`). ``pick="nearest"`` takes the valid row nearest to the
-    gene's current (continuous) row value (the smallest mutation that avoids the obstacle; O(1)
-    per unit: two table lookups), ``"random"`` a uniformly random valid row (O(H) per unit).
-    Units that did not fail keep their genes exactly. Since the start row is valid whenever a
-    column path exists, the result is always collision-free then (``n_bad == 0``). If no valid
-    row exists (no column path at all) the unit is kept and the fitness penalty ranks it."""
-    import jax
-    import jax.numpy as jnp
-
-    h = prob.chain_lo.shape[1]
-    lead = x.shape[:-1]
-    y = x
-    if spec.relative:
-        y = jnp.clip(x + prob.base[:, 1], 0.0, prob.size[1] - 1.0)
-    r = jnp.round(y).astype(jnp.int32)
-    p0 = jnp.broadcast_to(jnp.floor(prob.start[1]).astype(jnp.int32), lead)
-    rows_h = jnp.arange(h, dtype=jnp.int32)
-    if pick == "random":
-        noise = jax.random.uniform(key, (spec.units,) + lead + (h,))
-    else:
-        noise = jnp.zeros((spec.units,) + lead + (0,))
-
-    def body(p, inp):
-        u, yu, ru, nz = inp
-        lo = prob.chain_lo[u][p, ru].astype(jnp.int32)
-        hi = prob.chain_hi[u][p, ru].astype(jnp.int32)
-        ok = lo == ru
-        any_valid = (lo >= 0) | (hi < h)
-        if pick == "random":
-            valid = prob.chain_lo[u][p] == rows_h      # (..., H)
-            new = jnp.argmax(jnp.where(valid, nz, -1.0), axis=-1).astype(jnp.int32)
-        else:
-            take_hi = (hi < h) & ((lo < 0) | (hi.astype(yu.dtype) - yu < yu - lo))
-            new = jnp.where(take_hi, hi, lo)
-        new = jnp.where(ok | ~any_valid, ru, new)
-        return new, new
-
-    ys = jnp.moveaxis(y, -1, 0)
-    rs = jnp.moveaxis(r, -1, 0)
-    _, rows = jax.lax.scan(body, p0, (jnp.arange(spec.units), ys, rs, noise))
-    rows = jnp.moveaxis(rows, 0, -1)
-    gene = rows.astype(x.dtype)
-    if spec.relative:
-        gene = gene - prob.base[:, 1]
-    return jnp.where(rows != r, gene, x)
-
-
 # --------------------------------------------------------------------------- host-side results
-def host_path(spec: Spec, prob_np: Problem, x: np.ndarray) -> np.ndarray:
-    """Float64 polyline of genes ``x`` (start -> goal in the caller's order), duplicates dropped."""
+def host_path(spec: Spec, prob_np: Problem, x: np.ndarray, frame=None) -> np.ndarray:
+    """Float64 polyline of genes ``x`` (start -> goal in the caller's order and coordinates),
+    duplicates dropped."""
     pts = decode(spec, prob_np, np.asarray(x, np.float64), np)
-    if spec.reverse:
-        pts = pts[::-1]
     keep = np.ones(len(pts), bool)
     keep[1:] = np.any(np.abs(np.diff(pts, axis=0)) > 1e-12, axis=1)
-    return pts[keep]
+    pts = pts[keep]
+    return frame.to_original(pts) if frame is not None else pts
 
 
-def shortcut(index: GridIndex, path: np.ndarray) -> np.ndarray:
+def path_ok(occupancy: np.ndarray, index: GridIndex, path: np.ndarray, clearance: float = 0.0) -> bool:
+    """The host check of a returned path: the exact segment rule (clearance 0) or exact
+    clearance >= ``clearance`` (:func:`ghho_jax.geometry.path_clearance`)."""
+    path = np.asarray(path, np.float64)
+    if clearance > 0:
+        return bool(path_clearance(occupancy, path) >= clearance)
+    if len(path) < 2:
+        return bool(polyline_free(index, np.concatenate([path, path])))
+    return bool(polyline_free(index, path))
+
+
+def _visible(occupancy, index, a, b, clearance):
+    """Exact: segments a[i] -> b[i] free (clearance 0) or with clearance >= ``clearance``."""
+    if clearance <= 0:
+        return segment_free(index, a, b)
+    return np.array([path_clearance(occupancy, np.stack([p, q])) >= clearance for p, q in zip(a, b)])
+
+
+def shortcut(index: GridIndex, path: np.ndarray, occupancy: np.ndarray | None = None,
+             clearance: float = 0.0) -> np.ndarray:
     """Greedy line-of-sight post-pass: from each kept vertex jump to the farthest later vertex
-    visible along an exact free segment. Never longer than the input (triangle inequality)."""
+    visible along an exact free segment (with ``clearance > 0``: exact clearance >= it; needs
+    ``occupancy``). Never longer than the input (triangle inequality)."""
     pts = np.asarray(path, np.float64)
     if len(pts) <= 2:
         return pts.copy()
@@ -588,7 +774,8 @@ def shortcut(index: GridIndex, path: np.ndarray) -> np.ndarray:
     i = 0
     while i < len(pts) - 1:
         later = np.arange(i + 1, len(pts))
-        free = segment_free(index, np.broadcast_to(pts[i], (len(later), 2)), pts[later])
+        free = _visible(occupancy, index, np.broadcast_to(pts[i], (len(later), 2)), pts[later],
+                        clearance)
         free[0] = True
         j = int(later[np.nonzero(free)[0].max()])
         out.append(j)

@@ -82,10 +82,15 @@ def circle_tent_sequence(x0, count: int, a=0.499, xt=0.1, xc=0.9):
     return seq
 
 
-def circle_tent_population(key, n: int, d: int, a=0.499, xt=0.1, xc=0.9):
-    """(n, d) chaotic values in [0, 1): one sequence from a seeded ``x_0``, hawk-major."""
+def circle_tent_population(key, n: int, d: int, a=0.499, xt=0.1, xc=0.9, seq: str = "run"):
+    """(n, d) chaotic values in [0, 1). ``seq="run"`` (the default): one sequence from a seeded
+    ``x_0``, hawk-major; ``"hawk"`` (beyond the paper): one sequence of length ``d`` per hawk from
+    its own seeded ``x_0``, so the hawks do not all share one phase of the 5-cycle."""
     import jax
 
+    if seq == "hawk":
+        x0 = jax.random.uniform(key, (n,))
+        return jax.vmap(lambda v: circle_tent_sequence(v, d, a, xt, xc))(x0)
     x0 = jax.random.uniform(key, ())
     return circle_tent_sequence(x0, n * d, a, xt, xc).reshape(n, d)
 

@@ -36,7 +36,7 @@ import math
 from typing import Any, NamedTuple
 
 from ghho_jax.errors import InputError, check_number
-from ghho_jax.planners import common, ghho
+from ghho_jax.planners import common, ghho, rng
 from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import register, register_many
 
@@ -44,7 +44,9 @@ from ghho_jax.planning import register, register_many
 @dataclasses.dataclass(frozen=True)
 class HHOParams:
     """HHO/GHHO parameters; defaults = Table 3 (50 hawks, 200 iterations, 4 global hawks,
-    x_tent/x_circle = 0.1/0.9) with the GHHO improvements off."""
+    x_tent/x_circle = 0.1/0.9) with the GHHO improvements off (the ``"ghho"`` planner turns on
+    ``chaotic_init``, ``segmented`` and ``mutation``). Options marked "beyond the paper" are
+    named, measured variants (``eval/global_tables.py``, docs/global.md)."""
 
     population: int = 50
     iterations: int = 200
@@ -52,20 +54,29 @@ class HHOParams:
     chaotic_init: bool = False
     segmented: bool = False
     mutation: bool = False
-    mutation_tries: int = 8          # random re-draws per unit (encodings without chain tables)
-    mutation_slots: int | None = None  # re-draws built per round (None: ~5 % of units; speed only)
-    mutation_pick: str = "nearest"   # chain repair: "nearest" valid row | "random" valid row
+    mutation_pool: str = "both"      # rows a failed dimension is re-drawn among (encoding module)
+    mutation_pick: str = "random"    # "random" in the pool | "nearest" to the gene
+    mutation_rounds: int = 4         # red-black pass pairs before a hawk counts as not fixed
+    mutation_tries: int = 8          # waypoint encoding: random re-draws per unit
+    mutation_slots: int | None = None  # waypoint encoding: re-draws built per round (speed only)
+    infeasible: str = "discard"      # "discard": infeasible moves are thrown away (the hawk keeps
+                                     # its position) and infeasible initial hawks re-drawn; "penalty":
+                                     # kept and ranked by the fitness penalty
+    walk_tries: int = 8              # random walks per re-drawn initial hawk (baselines)
     per_dim_random: bool = False     # beyond the paper: draw r1..r4 and J per dimension
     global_select: str = "worst"     # which hawks stay global from T/2: "worst" | "first"
     levy_beta: float = 1.5
+    levy_scale: float = 0.01         # the 0.01 of LF (Heidari et al.); other values beyond the paper
     chaos_a: float = 0.499
     chaos_xt: float = 0.1
     chaos_xc: float = 0.9
-    encoding: str = "auto"
-    round_rows: bool = True
+    chaos_seq: str = "run"           # "run": one Eq. (13) sequence per run; "hawk" (beyond the
+                                     # paper): one per hawk, so hawks do not share the 5-cycle
+    encoding: str = "column"
     waypoints: int | None = None
     box: float | None = None
     column_relative: bool = False    # beyond the paper (see encoding): offsets from the line
+    clearance: float = 0.0           # cells; segments keep this distance from obstacles (0: paper)
     shortcut: bool = False
     refine: bool = False             # beyond the paper: any-angle refinement of the result
     refine_top: int = 1              # ... of the best and the next refine_top - 1 final hawks
@@ -79,14 +90,17 @@ class HHOParams:
             raise InputError("global_hawks", self.global_hawks,
                              f"must not exceed population={self.population}")
         check_number("mutation_tries", self.mutation_tries, integer=True, minimum=1)
+        check_number("mutation_rounds", self.mutation_rounds, integer=True, minimum=1)
+        check_number("walk_tries", self.walk_tries, integer=True, minimum=1)
         if self.mutation_slots is not None:
             check_number("mutation_slots", self.mutation_slots, integer=True, minimum=0)
-        if self.mutation_pick not in enc.REPAIR_PICKS:
-            raise InputError("mutation_pick", self.mutation_pick,
-                             f"must be one of {enc.REPAIR_PICKS}")
-        if self.global_select not in ("worst", "first"):
-            raise InputError("global_select", self.global_select, "must be 'worst' or 'first'")
+        common.check_choice("mutation_pool", self.mutation_pool, enc.MUTATION_POOLS)
+        common.check_choice("mutation_pick", self.mutation_pick, enc.MUTATION_PICKS)
+        common.check_choice("infeasible", self.infeasible, common.INFEASIBLE)
+        common.check_choice("global_select", self.global_select, ("worst", "first"))
+        common.check_choice("chaos_seq", self.chaos_seq, ("run", "hawk"))
         check_number("levy_beta", self.levy_beta, minimum=0.3, maximum=1.99)
+        check_number("levy_scale", self.levy_scale, nonnegative=True)
         check_number("chaos_a", self.chaos_a, minimum=1e-6, maximum=1 - 1e-6)
         check_number("chaos_xt", self.chaos_xt, nonnegative=True)
         check_number("chaos_xc", self.chaos_xc, nonnegative=True)
@@ -114,14 +128,19 @@ def levy_sigma(beta: float) -> float:
     return (num / den) ** (1 / beta)
 
 
-def levy(key, shape, beta: float = 1.5):
-    """LF(D) = 0.01 u sigma / |v|^(1/beta), u, v ~ N(0, 1)."""
-    import jax
+def levy(s, shape, beta: float = 1.5, scale: float = 0.01):
+    """LF(D) = 0.01 u sigma / |v|^(1/beta), u, v ~ N(0, 1) (``scale`` = the 0.01); ``s`` a
+    :mod:`ghho_jax.planners.rng` stream (or a ``jax.random`` key)."""
+    if not _is_stream(s):
+        s = rng.stream(s)
+    import jax.numpy as jnp
 
-    ku, kv = jax.random.split(key)
-    u = jax.random.normal(ku, shape)
-    v = jax.random.normal(kv, shape)
-    return 0.01 * u * levy_sigma(beta) / abs(v) ** (1.0 / beta)
+    u, v = rng.normal_pair(s, shape)
+    return (scale * levy_sigma(beta)) * u * jnp.exp(jnp.log(jnp.abs(v)) * (-1.0 / beta))
+
+
+def _is_stream(s) -> bool:
+    return getattr(s, "dtype", None) is not None and str(s.dtype) == "uint32" and s.shape == (2,)
 
 
 def escape_energy(e0, t, iterations):
@@ -129,35 +148,9 @@ def escape_energy(e0, t, iterations):
     return 2.0 * e0 * (1.0 - t / iterations)
 
 
-def _evaluate(spec, prob, x):
-    return enc.fitness(spec, prob, x)[0]
-
-
-def mutate(params: HHOParams, spec, prob, x, key):
-    """Hard-constraint mutation (Sec. 2.2.3) of positions ``x`` (..., D), and their fitness:
-    the chain repair (:func:`ghho_jax.planners.encoding.chain_repair`) where the encoding has
-    its tables, else the random re-draws of :func:`ghho_jax.planners.encoding.repair` for every
-    hawk, computed by :func:`ghho_jax.planners.encoding.repair_many` (the same genes: re-draws
-    only for the units that need one, and the segment tests of the result reused for the
-    fitness; 48 paper-50 problems at 20 x 40: 12.2 s -> ~2 s on a 2-core CPU).
-    ``mutation_slots`` (None: ``8 * ceil(M U / 160)``, ~5 % of the M hawks' U units) sets how
-    many units one round handles; it changes the speed, never the result."""
-    import jax
-
-    if spec.chain:
-        out = enc.chain_repair(spec, prob, x, key, params.mutation_pick)
-        return out, _evaluate(spec, prob, out)
-    flat = x.reshape(-1, x.shape[-1])
-    keys = jax.random.split(key, flat.shape[0])
-    slots = params.mutation_slots
-    if slots is None:
-        slots = 8 * math.ceil(flat.shape[0] * spec.units / 160)
-    out, ok = enc.repair_many(spec, prob, flat, keys, params.mutation_tries, slots)
-    fit = enc.fitness_with_flags(spec, prob, out, ok)
-    return out.reshape(x.shape), fit.reshape(x.shape[:-1])
-
-
 def init(params: HHOParams, spec, prob, key) -> State:
+    """Table 1's initialisation: Circle-Tent (``chaotic_init``, Eq. 13) or uniform positions,
+    then the mutation (GHHO) or the re-draw of infeasible hawks (baselines), and the rabbit."""
     import jax
     import jax.numpy as jnp
 
@@ -165,35 +158,32 @@ def init(params: HHOParams, spec, prob, key) -> State:
     k_init, k_mut = jax.random.split(key)
     if params.chaotic_init:
         u = ghho.circle_tent_population(k_init, n, d, params.chaos_a, params.chaos_xt,
-                                        params.chaos_xc)
+                                        params.chaos_xc, params.chaos_seq)
     else:
         u = jax.random.uniform(k_init, (n, d))
     x = prob.lb + u * (prob.ub - prob.lb)
-    if params.mutation:        # "each generated position avoids obstacles", the initial ones too
-        x, fit = mutate(params, spec, prob, x, k_mut)
-    else:
-        fit = _evaluate(spec, prob, x)
+    x, fit, _ = common.evaluate(params, spec, prob, x, rng.stream(k_mut), initial=True)
     b = jnp.argmin(fit)
     return State(x, fit, x[b], fit[b], jnp.zeros((), jnp.int32))
 
 
-def step(params: HHOParams, spec, prob, state: State, key) -> State:
-    """One HHO iteration (all hawks), plus the enabled GHHO improvements."""
-    import jax
+def step(params: HHOParams, spec, prob, state: State, s) -> State:
+    """One HHO iteration (all hawks), plus the enabled GHHO improvements; ``s`` is the
+    iteration's :mod:`ghho_jax.planners.rng` stream."""
     import jax.numpy as jnp
 
     n, d = state.x.shape
-    ks = jax.random.split(key, 8)
+    ks = [rng.fold(s, i) for i in range(8)]
     x, rabbit = state.x, state.rabbit
     lb, ub = prob.lb, prob.ub
     t = state.t.astype(jnp.float32)
-    e0 = jax.random.uniform(ks[0], (n,), minval=-1.0, maxval=1.0)
+    e0 = rng.uniform(ks[0], (n,), minval=-1.0, maxval=1.0)
     e = escape_energy(e0, t, params.iterations)[:, None]
-    r = jax.random.uniform(ks[1], (7, n, 1))
+    r = rng.uniform(ks[1], (7, n, 1))
     q, r1, r2, r3, r4, r5, esc = r
     if params.per_dim_random:           # option beyond the paper: r1..r4 and J per dimension
-        r1, r2, r3, r4, r5 = jax.random.uniform(ks[6], (5, n, d))
-    x_rand = x[jax.random.randint(ks[2], (n,), 0, n)]
+        r1, r2, r3, r4, r5 = rng.uniform(ks[6], (5, n, d))
+    x_rand = x[rng.randint(ks[2], (n,), 0, n)]
     x_m = x.mean(axis=0)
     # Eq. (1)
     explore = jnp.where(q >= 0.5, x_rand - r1 * jnp.abs(x_rand - 2.0 * r2 * x),
@@ -203,8 +193,8 @@ def step(params: HHOParams, spec, prob, state: State, key) -> State:
     hard = rabbit - e * jnp.abs(rabbit - x)                       # Eq. (4)
     y = jnp.where(jnp.abs(e) >= 0.5, rabbit - e * jnp.abs(jump * rabbit - x),   # Eq. (5)
                   rabbit - e * jnp.abs(jump * rabbit - x_m))      # Eq. (9)
-    s = jax.random.uniform(ks[3], (n, d))
-    z = y + s * levy(ks[4], (n, d), params.levy_beta)             # Eqs. (6), (10)
+    sv = rng.uniform(ks[3], (n, d))
+    z = y + sv * levy(ks[4], (n, d), params.levy_beta, params.levy_scale)  # Eqs. (6), (10)
 
     explore_mode = jnp.abs(e[:, 0]) >= 1.0
     if params.segmented and params.global_hawks > 0:
@@ -215,12 +205,10 @@ def step(params: HHOParams, spec, prob, state: State, key) -> State:
     besiege = jnp.where(jnp.abs(e) >= 0.5, soft, hard)
     a = jnp.where(explore_mode[:, None], explore, jnp.where(dive[:, None], y, besiege))
     cand = enc.clip(prob, jnp.stack([a, z]))                      # (2, N, D)
-    if params.mutation:
-        cand, (fa, fz) = mutate(params, spec, prob, cand, ks[5])
-    else:
-        fa, fz = _evaluate(spec, prob, cand)
-    a, z = cand
+    (a, z), (fa, fz), (oka, _) = common.evaluate(params, spec, prob, cand, ks[5])
     take_a = ~dive | (fa < state.fit)
+    if params.infeasible == "discard":   # a move the mutation could not make feasible: thrown away
+        take_a = (~dive & oka) | (fa < state.fit)
     take_z = dive & ~(fa < state.fit) & (fz < state.fit)          # Eqs. (7)-(8)
     new_x = jnp.where(take_a[:, None], a, jnp.where(take_z[:, None], z, x))
     new_fit = jnp.where(take_a, fa, jnp.where(take_z, fz, state.fit))
@@ -233,15 +221,17 @@ def step(params: HHOParams, spec, prob, state: State, key) -> State:
 def run(params: HHOParams, spec, prob, key) -> common.RunOutput:
     """``lax.scan`` of :func:`step` over ``params.iterations``; one run (vmap for seeds)."""
     import jax
+    import jax.numpy as jnp
 
     k0, kr = jax.random.split(key)
     state = init(params, spec, prob, k0)
+    s = rng.stream(kr)
 
-    def body(st, k):
-        st = step(params, spec, prob, st, k)
+    def body(st, t):
+        st = step(params, spec, prob, st, rng.fold(s, t))
         return st, st.rabbit_fit
 
-    state, curve = jax.lax.scan(body, state, jax.random.split(kr, params.iterations))
+    state, curve = jax.lax.scan(body, state, jnp.arange(params.iterations))
     return common.RunOutput(state.rabbit, state.rabbit_fit, curve, state.x, state.fit)
 
 

@@ -15,6 +15,12 @@ Per iteration, with sparrows ranked by their personal-best fitness (rank i = 1 b
   (beta ~ N(0, 1)^D), else ``X = P + K |P - X_worst| / (f_i - f_worst + eps)`` (K ~ U(-1, 1));
 * positions clipped to the bounds; a sparrow's personal best is replaced when its new position is
   better (the reference code's greedy memory).
+
+Infeasible paths, as the paper ran its baselines ("paths that fail to avoid obstacles are
+discarded", Sec. 2.2.3; ``infeasible="discard"``, the default): an infeasible initial sparrow is
+re-drawn (:func:`ghho_jax.planners.encoding.random_walk_rows`), and a move to an infeasible
+position is thrown away (the sparrow keeps its position). ``infeasible="penalty"`` keeps them and
+lets the fitness penalty rank them.
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ import dataclasses
 from typing import Any, NamedTuple
 
 from ghho_jax.errors import check_number
-from ghho_jax.planners import common
+from ghho_jax.planners import common, rng
 from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import register
 
@@ -34,11 +40,13 @@ class SSAParams:
     st: float = 0.8      # safety threshold ("soft value")
     pd: float = 0.3      # producer share ("recovery percentage")
     sd: float = 0.2      # scout share
-    encoding: str = "auto"
-    round_rows: bool = True
+    infeasible: str = "discard"      # see the module docstring (common.INFEASIBLE)
+    walk_tries: int = 8              # random walks per re-drawn initial sparrow
+    encoding: str = "column"
     waypoints: int | None = None
     box: float | None = None
     column_relative: bool = False    # beyond the paper (see encoding): offsets from the line
+    clearance: float = 0.0           # cells (see ghho_jax.planners.hho.HHOParams)
     shortcut: bool = False
     refine: bool = False             # beyond the paper: any-angle refinement (see common)
     refine_top: int = 1
@@ -48,6 +56,8 @@ class SSAParams:
         check_number("st", self.st, minimum=0.0, maximum=1.0)
         check_number("pd", self.pd, minimum=0.0, maximum=1.0)
         check_number("sd", self.sd, minimum=0.0, maximum=1.0)
+        common.check_choice("infeasible", self.infeasible, common.INFEASIBLE)
+        check_number("walk_tries", self.walk_tries, integer=True, minimum=1)
 
     @property
     def producers(self) -> int:
@@ -72,26 +82,35 @@ class State(NamedTuple):
     t: Any
 
 
-def _evaluate(spec, prob, x):
-    return enc.fitness(spec, prob, x)[0]
+def _moved(params, spec, prob, x, old_x, old_fit, key):
+    """Fitness of moved positions ``x``; with ``infeasible="discard"`` an infeasible move is
+    thrown away (old position and fitness kept)."""
+    import jax.numpy as jnp
+
+    x, fit, ok = common.evaluate(params, spec, prob, x, key)
+    if params.infeasible == "discard":
+        x = jnp.where(ok[:, None], x, old_x)
+        fit = jnp.where(ok, fit, old_fit)
+    return x, fit
 
 
 def init(params: SSAParams, spec, prob, key) -> State:
     import jax
     import jax.numpy as jnp
 
-    x = prob.lb + jax.random.uniform(key, (params.population, spec.dim)) * (prob.ub - prob.lb)
-    fit = _evaluate(spec, prob, x)
+    k0, k1 = jax.random.split(key)
+    x = prob.lb + jax.random.uniform(k0, (params.population, spec.dim)) * (prob.ub - prob.lb)
+    x, fit, _ = common.evaluate(params, spec, prob, x, rng.stream(k1), initial=True)
     b = jnp.argmin(fit)
     return State(x, fit, x, fit, x[b], fit[b], jnp.zeros((), jnp.int32))
 
 
 def step(params: SSAParams, spec, prob, st: State, key) -> State:
-    import jax
+    """One SSA iteration; ``key`` is the iteration's :mod:`ghho_jax.planners.rng` stream."""
     import jax.numpy as jnp
 
     n, d = st.x.shape
-    ks = jax.random.split(key, 8)
+    ks = [rng.fold(key, i) for i in range(10)]
     order = jnp.argsort(st.pfit)
     rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(1, n + 1, dtype=jnp.int32))
     rankf = rank.astype(jnp.float32)[:, None]
@@ -99,31 +118,32 @@ def step(params: SSAParams, spec, prob, st: State, key) -> State:
     f_worst = st.pfit[order[-1]]
     p = st.px
     # producers
-    r2 = jax.random.uniform(ks[0], ())
-    alpha = jax.random.uniform(ks[1], (n, 1), minval=1e-6, maxval=1.0)
-    q = jax.random.normal(ks[2], (n, 1))
+    r2 = rng.uniform(ks[0], ())
+    alpha = rng.uniform(ks[1], (n, 1), minval=1e-6, maxval=1.0)
+    q = rng.normal(ks[2], (n, 1))
     prod = jnp.where(r2 < params.st, p * jnp.exp(-rankf / (alpha * params.iterations)), p + q)
     is_prod = (rank <= params.producers)[:, None]
-    x = enc.clip(prob, jnp.where(is_prod, prod, st.x))
-    fit = jnp.where(is_prod[:, 0], _evaluate(spec, prob, x), st.fit)
+    x, fit = _moved(params, spec, prob, enc.clip(prob, jnp.where(is_prod, prod, st.x)), st.x,
+                    st.fit, ks[8])
+    fit = jnp.where(is_prod[:, 0], fit, st.fit)
     x_p = x[jnp.argmin(fit)]
     # scroungers
-    a = jax.random.randint(ks[3], (n, d), 0, 2).astype(jnp.float32) * 2.0 - 1.0
-    q2 = jax.random.normal(ks[4], (n, 1))
+    a = rng.randint(ks[3], (n, d), 0, 2).astype(jnp.float32) * 2.0 - 1.0
+    q2 = rng.normal(ks[4], (n, 1))
     far = q2 * jnp.exp((worst - p) / rankf ** 2)
     near = x_p + (jnp.abs(p - x_p) * a).sum(-1, keepdims=True) / d
     scr = jnp.where(rankf > n / 2, far, near)
     x = jnp.where(is_prod, x, scr)
     # scouts
-    scout = jnp.zeros(n, bool).at[jax.random.permutation(ks[5], n)[:params.scouts]].set(True)
-    beta = jax.random.normal(ks[6], (n, d))
-    kk = jax.random.uniform(ks[7], (n, 1), minval=-1.0, maxval=1.0)
+    scout = jnp.zeros(n, bool).at[jnp.argsort(rng.uniform(ks[5], (n,)))[:params.scouts]].set(True)
+    beta = rng.normal(ks[6], (n, d))
+    kk = rng.uniform(ks[7], (n, 1), minval=-1.0, maxval=1.0)
     denom = (st.pfit - f_worst)[:, None]
     denom = jnp.where(jnp.abs(denom) < 1e-12, -1e-12, denom)
     sc = jnp.where((st.pfit > st.best_fit)[:, None], st.best + beta * jnp.abs(p - st.best),
                    p + kk * jnp.abs(p - worst) / denom)
-    x = enc.clip(prob, jnp.where(scout[:, None], sc, x))
-    fit = _evaluate(spec, prob, x)
+    x, fit = _moved(params, spec, prob, enc.clip(prob, jnp.where(scout[:, None], sc, x)), st.x,
+                    st.fit, ks[9])
     better = fit < st.pfit
     px = jnp.where(better[:, None], x, st.px)
     pfit = jnp.where(better, fit, st.pfit)
@@ -135,15 +155,17 @@ def step(params: SSAParams, spec, prob, st: State, key) -> State:
 
 def run(params: SSAParams, spec, prob, key) -> common.RunOutput:
     import jax
+    import jax.numpy as jnp
 
     k0, kr = jax.random.split(key)
     state = init(params, spec, prob, k0)
+    s = rng.stream(kr)
 
-    def body(s, k):
-        s = step(params, spec, prob, s, k)
-        return s, s.best_fit
+    def body(st, t):
+        st = step(params, spec, prob, st, rng.fold(s, t))
+        return st, st.best_fit
 
-    state, curve = jax.lax.scan(body, state, jax.random.split(kr, params.iterations))
+    state, curve = jax.lax.scan(body, state, jnp.arange(params.iterations))
     return common.RunOutput(state.best, state.best_fit, curve, state.px, state.pfit)
 
 

@@ -1,7 +1,10 @@
-"""Exact reference planners (host side, NumPy/SciPy): 8-connected grid shortest paths and exact
-any-angle shortest paths (radius 0 and radius r). Importing this package registers the global
-planners ``astar`` and ``anyangle`` (see :mod:`ghho_jax.planning`)."""
+"""Exact reference planners (host side, NumPy/SciPy): 8-connected grid shortest paths, exact
+any-angle shortest paths (radius 0 and radius r) and the exact optimum of the column encoding.
+Importing this package registers the global planners ``astar``, ``anyangle`` and ``column_dp``
+(see :mod:`ghho_jax.planning`)."""
 from ghho_jax.reference.anyangle import AnyAngleSolution, anyangle, convex_corners, solve_anyangle
 from ghho_jax.reference.astar import astar
+from ghho_jax.reference.columns import column_optimum
 
-__all__ = ["AnyAngleSolution", "anyangle", "astar", "convex_corners", "solve_anyangle"]
+__all__ = ["AnyAngleSolution", "anyangle", "astar", "column_optimum", "convex_corners",
+           "solve_anyangle"]
