@@ -581,7 +581,10 @@ def evaluate(params, spec, prob, x, s, initial: bool = False):
         if mutation:
             y = flat + prob.base[:, 1] if spec.relative else flat
             new, ok = enc.mutate_rows(prob, rows, k_mut, pool=params.mutation_pool,
-                                      pick=params.mutation_pick, rounds=params.mutation_rounds,
+                                      pick=params.mutation_pick,
+                                      rounds=params.mutation_init_rounds if initial
+                                      else params.mutation_rounds,
+                                      share=1.0 if initial else params.mutation_share,
                                       target=y)
             flat = jnp.where(new != rows, enc.rows_genes(spec, prob, new), flat)
             rows = new

@@ -57,6 +57,8 @@ class HHOParams:
     mutation_pool: str = "both"      # rows a failed dimension is re-drawn among (encoding module)
     mutation_pick: str = "random"    # "random" in the pool | "nearest" to the gene
     mutation_rounds: int = 4         # red-black pass pairs before a hawk counts as not fixed
+    mutation_init_rounds: int = 16   # ... for the initial population
+    mutation_share: float = 0.25     # dimensions re-drawn per pass, share of a parity (speed)
     mutation_tries: int = 8          # waypoint encoding: random re-draws per unit
     mutation_slots: int | None = None  # waypoint encoding: re-draws built per round (speed only)
     infeasible: str = "discard"      # "discard": infeasible moves are thrown away (the hawk keeps
@@ -75,7 +77,7 @@ class HHOParams:
     encoding: str = "column"
     waypoints: int | None = None
     box: float | None = None
-    column_relative: bool = False    # beyond the paper (see encoding): offsets from the line
+    column_relative: bool = True     # genes: row offsets from the start-goal line (encoding)
     clearance: float = 0.0           # cells; segments keep this distance from obstacles (0: paper)
     shortcut: bool = False
     refine: bool = False             # beyond the paper: any-angle refinement of the result
@@ -91,6 +93,8 @@ class HHOParams:
                              f"must not exceed population={self.population}")
         check_number("mutation_tries", self.mutation_tries, integer=True, minimum=1)
         check_number("mutation_rounds", self.mutation_rounds, integer=True, minimum=1)
+        check_number("mutation_init_rounds", self.mutation_init_rounds, integer=True, minimum=1)
+        check_number("mutation_share", self.mutation_share, positive=True, maximum=1.0)
         check_number("walk_tries", self.walk_tries, integer=True, minimum=1)
         if self.mutation_slots is not None:
             check_number("mutation_slots", self.mutation_slots, integer=True, minimum=0)

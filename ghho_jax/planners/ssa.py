@@ -45,7 +45,7 @@ class SSAParams:
     encoding: str = "column"
     waypoints: int | None = None
     box: float | None = None
-    column_relative: bool = False    # beyond the paper (see encoding): offsets from the line
+    column_relative: bool = True     # genes: row offsets from the start-goal line (encoding)
     clearance: float = 0.0           # cells (see ghho_jax.planners.hho.HHOParams)
     shortcut: bool = False
     refine: bool = False             # beyond the paper: any-angle refinement (see common)
