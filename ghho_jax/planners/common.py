@@ -41,7 +41,7 @@ from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import PlanResult
 
 HOST_FIELDS = ("shortcut", "encoding", "waypoints", "box", "column_relative", "clearance",
-               "refine", "refine_top")
+               "refine", "refine_top", "refine_astar")
 #: What happens to an individual that is still infeasible after the (optional) mutation:
 #: "discard" -- a move to it is thrown away (the individual keeps its position), an initial one is
 #: re-drawn (:func:`ghho_jax.planners.encoding.random_walk_rows`, column encoding); "penalty" -- it
@@ -160,6 +160,8 @@ def check_common(p) -> None:
         raise InputError("clearance", p.clearance,
                          f"needs encoding='column' (encoding={p.encoding!r} has no clearance test)")
     check_number("refine_top", p.refine_top, integer=True, minimum=1, maximum=p.population)
+    if getattr(p, "refine_astar", False) and not p.refine:
+        raise InputError("refine_astar", True, "needs refine=True")
     if p.waypoints is not None:
         check_number("waypoints", p.waypoints, integer=True, minimum=1)
     if p.box is not None:
@@ -353,8 +355,8 @@ def _trivial(name: str, params, grid_map, start, goal, seeds) -> list[PlanResult
     if tuple(start) == tuple(goal):
         p = np.array([[start[0] + 0.5, start[1] + 0.5]])
         ok = path_ok_map(grid_map, p, params.clearance)
-        return [_host_result(name, s, p if ok else None, grid_map, "start has clearance < "
-                             f"{params.clearance:g}") for s in seeds]
+        return [_host_result(name, s, p, grid_map, None) if ok else _unreachable(
+            name, s, f"start has clearance < {params.clearance:g}") for s in seeds]
     if params.encoding in ("column", "auto"):
         from ghho_jax.reference.columns import column_frame
         frame = column_frame(grid_map.shape, start, goal)
@@ -363,8 +365,9 @@ def _trivial(name: str, params, grid_map, start, goal, seeds) -> list[PlanResult
             ok = path_ok_map(grid_map, p, params.clearance)
             if ok or params.encoding == "column":
                 from ghho_jax.reference.columns import no_column_path_reason
-                return [_host_result(name, s, p if ok else None, grid_map,
-                                     no_column_path_reason(frame, params.clearance)) for s in seeds]
+                why = no_column_path_reason(frame, params.clearance)
+                return [_host_result(name, s, p, grid_map, None) if ok else
+                        _failed(name, params, grid_map, start, goal, s, why) for s in seeds]
     return None
 
 
@@ -391,12 +394,42 @@ def solve(name: str, run_fn: Callable, params, grid_map, start, goal, seeds) -> 
         out, spec, prob_np, info, compile_s, run_s = run_batch(name, run_fn, params, grid_map,
                                                                start, goal, seeds)
     except enc.Unreachable as err:
-        return [_unreachable(name, s, err) for s in seeds]
+        return [_failed(name, params, grid_map, start, goal, s, str(err)) for s in seeds]
     corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
     n_devices = _n_devices(params)
-    return [_result(name, params, grid_map, spec, prob_np, info, out, i, seed, compile_s,
-                    run_s / len(seeds), len(seeds), n_devices, corners)
+    return [_result(name, params, grid_map, start, goal, spec, prob_np, info, out, i, seed,
+                    compile_s, run_s / len(seeds), len(seeds), n_devices, corners)
             for i, seed in enumerate(seeds)]
+
+
+def _failed(name, params, grid_map, start, goal, seed, reason) -> PlanResult:
+    """A run without a path of its own: failure, or with ``refine_astar`` the refined A* route
+    (``extra["fallback"]``)."""
+    if getattr(params, "refine_astar", False):
+        p = astar_route(grid_map, start, goal, params.clearance)
+        if p is not None:
+            res = _host_result(name, seed, p, grid_map, None)
+            res.extra.update(fallback="astar+refine", ghho_reason=reason)
+            return res
+    return _unreachable(name, seed, reason)
+
+
+def astar_route(grid_map, start, goal, clearance: float = 0.0, corners=None):
+    """Option ``refine_astar`` (beyond the paper): the 8-connected A* route (with the clearance)
+    refined like a planner's path (:func:`ghho_jax.planners.encoding.refine`; with clearance > 0
+    the exact-clearance shortcut), or None when A* finds no route."""
+    from ghho_jax.reference import astar
+
+    path, _ = astar(grid_map.occupancy, tuple(start), tuple(goal), clearance)
+    if path is None:
+        return None
+    index = map_index(grid_map)
+    if clearance > 0:
+        r = enc.shortcut(index, path, grid_map.occupancy, clearance)
+    else:
+        corners = enc.convex_corners(grid_map.occupancy) if corners is None else corners
+        r = enc.refine(index, corners, path)
+    return r if path_ok_map(grid_map, r, clearance) else path
 
 
 def _unreachable(name: str, seed: int, err: Any) -> PlanResult:
@@ -411,8 +444,9 @@ def _n_devices(params) -> int:
     return len(select_devices(params_devices(params)["devices"]))
 
 
-def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int, seed: int,
-            compile_s: float, time_s: float, batch_size: int, n_devices: int, corners) -> PlanResult:
+def _result(name, params, grid_map, start, goal, spec, prob_np, info, out: RunOutput, i: int,
+            seed: int, compile_s: float, time_s: float, batch_size: int, n_devices: int,
+            corners) -> PlanResult:
     """Run ``i`` of a batch output as a checked :class:`PlanResult`."""
     res = grid_map.resolution
     clearance = float(params.clearance)
@@ -439,12 +473,23 @@ def _result(name, params, grid_map, spec, prob_np, info, out: RunOutput, i: int,
     if not ok:
         reason = ("no feasible path found" if int(nbad) > 0
                   else "best path failed the float64 exact check")
+    if not ok and getattr(params, "refine_astar", False):
+        fb = _failed(name, params, grid_map, start, goal, seed, reason)
+        fb.extra.update({k: v for k, v in extra.items() if k not in fb.extra})
+        fb.time_s = time_s
+        return fb
     if ok and params.refine:
         t0 = time.perf_counter()
         extra["raw"] = {"path": path.tolist(), "length": path_length(path, res),
                         "turns": count_turns(path)}
         path = refine_result(spec, prob_np, info, grid_map, corners, path, out, i,
                              params.refine_top, clearance)
+        if getattr(params, "refine_astar", False):
+            a = astar_route(grid_map, start, goal, clearance, corners)
+            extra["astar_refined_length"] = None if a is None else path_length(a, res)
+            if a is not None and path_length(a) < path_length(path) - 1e-12:
+                path = a
+                extra["from"] = "astar+refine"
         extra["refine_s"] = time.perf_counter() - t0
         time_s += extra["refine_s"]
     if ok and params.shortcut:
@@ -487,7 +532,7 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
             continue
         got = problem_for(grid_map, s, g, params)
         if isinstance(got, enc.Unreachable):
-            results[i] = _unreachable(name, seeds[i], got)
+            results[i] = _failed(name, params, grid_map, s, g, seeds[i], str(got))
             continue
         built[i] = got
         spec, prob_np, _, info = got
@@ -517,8 +562,10 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
         out = RunOutput(*(np.asarray(a) for a in out))
         for j, i in enumerate(idx):
             spec_i, prob_np, _, info = built[i]
-            results[i] = _result(name, params, grid_map, spec_i, prob_np, info, out, j, seeds[i],
-                                 compile_s, run_s / len(idx), len(idx), n_devices, corners)
+            s, g = validate_start_goal(grid_map, starts[i], goals[i])
+            results[i] = _result(name, params, grid_map, s, g, spec_i, prob_np, info, out, j,
+                                 seeds[i], compile_s, run_s / len(idx), len(idx), n_devices,
+                                 corners)
     return results
 
 
@@ -584,7 +631,6 @@ def evaluate(params, spec, prob, x, s, initial: bool = False):
                                       pick=params.mutation_pick,
                                       rounds=params.mutation_init_rounds if initial
                                       else params.mutation_rounds,
-                                      share=1.0 if initial else params.mutation_share,
                                       target=y)
             flat = jnp.where(new != rows, enc.rows_genes(spec, prob, new), flat)
             rows = new

@@ -34,7 +34,6 @@ class DEParams:
     mutation_pick: str = "random"
     mutation_rounds: int = 4
     mutation_init_rounds: int = 16   # ... for the initial population
-    mutation_share: float = 0.25     # dimensions re-drawn per pass, share of a parity (speed)
     mutation_tries: int = 8
     mutation_slots: int | None = None
     infeasible: str = "discard"
@@ -59,7 +58,6 @@ class DEParams:
         common.check_choice("mutation_pick", self.mutation_pick, enc.MUTATION_PICKS)
         check_number("mutation_rounds", self.mutation_rounds, integer=True, minimum=1)
         check_number("mutation_init_rounds", self.mutation_init_rounds, integer=True, minimum=1)
-        check_number("mutation_share", self.mutation_share, positive=True, maximum=1.0)
         common.check_choice("infeasible", self.infeasible, common.INFEASIBLE)
         check_number("walk_tries", self.walk_tries, integer=True, minimum=1)
 

@@ -508,11 +508,8 @@ def _flat_get(flat: Any, table: Any) -> Any:
 
 
 def _gather(table: Any, flat: Any) -> Any:
-    """``table.reshape(-1)[flat]`` (indices in bounds by construction), fenced: on the CPU a
-    gather fused with its neighbours runs them as scalar loops (:mod:`ghho_jax.fence`)."""
-    from ghho_jax.fence import fenced
-
-    return fenced(_flat_get)(flat, table)
+    """``table.reshape(-1)[flat]`` (indices in bounds by construction)."""
+    return _flat_get(flat, table)
 
 
 def _gather_words(table: Any, col: Any, row: Any) -> Any:
@@ -524,77 +521,80 @@ def _gather_words(table: Any, col: Any, row: Any) -> Any:
     return _gather(table, flat)
 
 
-_FENCE_PICK = True
+def _interleave(even: Any, odd: Any) -> Any:
+    """(..., K) and (..., K) -> (..., 2K): even[..., 0], odd[..., 0], even[..., 1], ..."""
+    import jax.numpy as jnp
+
+    return jnp.stack([even, odd], -1).reshape(even.shape[:-1] + (2 * even.shape[-1],))
 
 
 def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: str = "random",
-                rounds: int = 4, target: Any = None, share: float = 1.0) -> tuple[Any, Any]:
+                rounds: int = 4, target: Any = None) -> tuple[Any, Any]:
     """Hard-constraint mutation of column rows (M, U) (module docstring): re-draw the failed
     dimensions only, even then odd, until feasible or ``rounds`` pairs of passes. ``target``
     (M, U) float: the genes' rows before rounding (``pick="nearest"``).
 
-    Work follows the failed dimensions, not the population: a pass gathers the indices of the
-    failed dimensions of its parity (``jnp.nonzero``; at most ``share`` of them, the rest wait
-    for the next round), and for those only reads the bit-word row sets (``Problem.bits``), picks
-    a row and reads the new segment flags from the same words (both neighbours are fixed during
-    the pass). Returns (rows, ok (M, U + 1) segment flags of the result)."""
+    Row sets are bit words (``Problem.bits``): a pass reads two words per dimension of its
+    parity, picks a row, and reads the re-drawn dimension's new segment flags from the same words
+    (both neighbours are fixed during the pass), so the segment table is read once per call.
+    Returns (rows, ok (M, U + 1) segment flags of the result)."""
     import jax
     import jax.numpy as jnp
 
     from ghho_jax.fence import fenced
 
     m, u = rows.shape
+    u2 = u + (u % 2)                               # an even count: a parity is a reshape
+    pad = u2 - u
+    goal = prob.ends[1]
+    on = jnp.concatenate([prob.unit_on, jnp.zeros(pad, bool)]).reshape(-1, 2)
+    seg_col = jnp.concatenate([prob.seg_col, jnp.zeros(pad, jnp.int32)])       # (U2 + 1,)
+    cols_l = seg_col[:-1].reshape(-1, 2)           # slice of unit u's left segment
+    cols_r = seg_col[1:].reshape(-1, 2)
+    nfree = prob.free_bits.shape[0]
+    free = prob.free_bits[jnp.minimum(seg_col[:-1] + 1, nfree - 1)]
+    free = free.reshape(-1, 2, free.shape[-1])
     if target is None:
         target = rows.astype(jnp.float32)
-    seg_col = prob.seg_col
-    nfree = prob.free_bits.shape[0]
-    unit_free = prob.free_bits[jnp.minimum(seg_col[:-1] + 1, nfree - 1)]          # (U, NW)
     ok = rows_ok(prob, rows, jnp)
+    if pad:
+        rows = jnp.concatenate([rows, jnp.full((m, 1), goal, rows.dtype)], 1)
+        target = jnp.concatenate([target, jnp.zeros((m, 1), target.dtype)], 1)
+        ok = jnp.concatenate([ok, jnp.ones((m, 1), bool)], 1)                  # (M, U2 + 1)
+    tgt = target.reshape(m, -1, 2)
 
     def one_pass(rows, ok, sp, p):
-        k = len(range(p, u, 2))
-        if k == 0:
-            return rows, ok
-        fail = ~(ok[:, p:u:2] & ok[:, p + 1:u + 1:2]) & prob.unit_on[p::2]          # (M, K)
-        c = k if share >= 1.0 else max(1, min(k, math.ceil(share * k)))
-        if c == k:          # every dimension of the parity has its slot
-            h = jnp.broadcast_to(jnp.arange(m)[:, None], (m, k))
-            j = jnp.broadcast_to(jnp.arange(k)[None, :], (m, k))
-            valid = fail
-        else:               # the first c failed dimensions of each hawk (a short cumsum)
-            # prefix count as a small matmul: jnp.cumsum lowers to an O(K^2) reduce-window on the CPU
-            tri = jnp.asarray(np.triu(np.ones((k, k), np.float32)))
-            pos = (fail.astype(jnp.float32) @ tri).astype(jnp.int32) - 1
-            slot = jnp.where(fail & (pos < c), pos, c)
-            j = jnp.full((m, c + 1), k, jnp.int32).at[jnp.arange(m)[:, None], slot].set(
-                jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32)[None, :], (m, k)))[:, :c]
-            h = jnp.broadcast_to(jnp.arange(m)[:, None], (m, c))
-            valid = j < k
-            j = jnp.minimum(j, k - 1)
-        uu = 2 * j + p
-        full = _full_rows(prob, rows, jnp)                                        # (M, U + 2)
-        left, right = full[h, uu], full[h, uu + 2]
-        a = _gather_words(prob.bits, seg_col[uu], left)                           # left -> s free
-        b = _gather_words(prob.bits_t, seg_col[uu + 1], right)                    # s -> right free
-        free = unit_free[uu]
+        full = _full_rows(prob, rows, jnp)                                    # (M, U2 + 2)
+        left = full[:, :-2].reshape(m, -1, 2)[..., p]
+        right = full[:, 2:].reshape(m, -1, 2)[..., p]
+        cur = rows.reshape(m, -1, 2)
+        okl = ok[:, :-1].reshape(m, -1, 2)[..., p]
+        okr = ok[:, 1:].reshape(m, -1, 2)[..., p]
+        fail = ~(okl & okr) & on[:, p]
+        a = _gather_words(prob.bits, cols_l[:, p], left)                       # left -> s free
+        b = _gather_words(prob.bits_t, cols_r[:, p], right)                    # s -> right free
         if pool == "free":
-            cand = free
+            cand = jnp.broadcast_to(free[None, :, p], a.shape)
         else:
             both = a & b
             side = a if pool == "both" else a | b
             cand = jnp.where((both != 0).any(-1, keepdims=True), both, side)
-            cand = jnp.where((cand != 0).any(-1, keepdims=True), cand, free)
-        # fenced: the picked rows feed several consumers; fused, XLA's CPU backend recomputes
-        # the pick in each of them
-        fence = fenced if _FENCE_PICK else (lambda f: f)
+            cand = jnp.where((cand != 0).any(-1, keepdims=True), cand, free[None, :, p])
+        # fenced: the picked rows feed several consumers (and the next pass); fused, XLA's CPU
+        # backend recomputes the pick in each of them (a pass took 5x longer)
         if pick == "random":
-            new, has = fence(pick_random)(cand, sp)
+            new, has = fenced(pick_random)(cand, sp)
         else:
-            new, has = fence(pick_nearest)(cand, target[h, uu])
-        hh = jnp.where(valid & has, h, m)                                         # m: dropped
-        rows = rows.at[hh, uu].set(new, mode="drop")
-        ok = ok.at[hh, uu].set(bit_test(a, new), mode="drop")
-        ok = ok.at[hh, uu + 1].set(bit_test(b, new), mode="drop")
+            new, has = fenced(pick_nearest)(cand, tgt[..., p])
+        change = fail & has
+        new = jnp.where(change, new, cur[..., p])
+        nl = jnp.where(change, bit_test(a, new), okl)
+        nr = jnp.where(change, bit_test(b, new), okr)
+        rows = _interleave(new, cur[..., 1]) if p == 0 else _interleave(cur[..., 0], new)
+        if p == 0:      # segments 0 .. U2 - 1 are the even units' left/right ones
+            ok = jnp.concatenate([_interleave(nl, nr), ok[:, -1:]], 1)
+        else:           # segments 1 .. U2 are the odd units' left/right ones
+            ok = jnp.concatenate([ok[:, :1], _interleave(nl, nr)], 1)
         return rows, ok
 
     def cond(c):
@@ -608,7 +608,7 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
         return i + 1, rows, ok
 
     _, rows, ok = jax.lax.while_loop(cond, body, (jnp.int32(0), rows, ok))
-    return rows, ok
+    return rows[:, :u], ok[:, :u + 1]
 
 
 def random_walk_rows(prob: Problem, s: Any, n: int, tries: int = 8) -> tuple[Any, Any]:

@@ -113,7 +113,7 @@ def default_params():
     return HHOParams(chaotic_init=True, segmented=True, mutation=True)
 
 
-IMPROVED = {"column_relative": True, "refine": True}
+IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True}
 
 
 @register("ghho")

@@ -58,7 +58,6 @@ class HHOParams:
     mutation_pick: str = "random"    # "random" in the pool | "nearest" to the gene
     mutation_rounds: int = 4         # red-black pass pairs before a hawk counts as not fixed
     mutation_init_rounds: int = 16   # ... for the initial population
-    mutation_share: float = 0.25     # dimensions re-drawn per pass, share of a parity (speed)
     mutation_tries: int = 8          # waypoint encoding: random re-draws per unit
     mutation_slots: int | None = None  # waypoint encoding: re-draws built per round (speed only)
     infeasible: str = "discard"      # "discard": infeasible moves are thrown away (the hawk keeps
@@ -82,6 +81,8 @@ class HHOParams:
     shortcut: bool = False
     refine: bool = False             # beyond the paper: any-angle refinement of the result
     refine_top: int = 1              # ... of the best and the next refine_top - 1 final hawks
+    refine_astar: bool = False       # beyond the paper: the refinement also starts from the A*
+                                     # route (and replaces a failed run; the "ghho+" preset)
 
     def validate(self) -> None:
         common.check_common(self)
@@ -94,7 +95,6 @@ class HHOParams:
         check_number("mutation_tries", self.mutation_tries, integer=True, minimum=1)
         check_number("mutation_rounds", self.mutation_rounds, integer=True, minimum=1)
         check_number("mutation_init_rounds", self.mutation_init_rounds, integer=True, minimum=1)
-        check_number("mutation_share", self.mutation_share, positive=True, maximum=1.0)
         check_number("walk_tries", self.walk_tries, integer=True, minimum=1)
         if self.mutation_slots is not None:
             check_number("mutation_slots", self.mutation_slots, integer=True, minimum=0)
@@ -103,6 +103,7 @@ class HHOParams:
         common.check_choice("infeasible", self.infeasible, common.INFEASIBLE)
         common.check_choice("global_select", self.global_select, ("worst", "first"))
         common.check_choice("chaos_seq", self.chaos_seq, ("run", "hawk"))
+        common.check_bool("refine_astar", self.refine_astar)
         check_number("levy_beta", self.levy_beta, minimum=0.3, maximum=1.99)
         check_number("levy_scale", self.levy_scale, nonnegative=True)
         check_number("chaos_a", self.chaos_a, minimum=1e-6, maximum=1 - 1e-6)

@@ -625,19 +625,26 @@ def anyangle(occupancy: np.ndarray, start: tuple[int, int], goal: tuple[int, int
 @register("anyangle")
 def plan_anyangle(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                   config: dict | None = None) -> list[PlanResult]:
-    """Registered planner ``anyangle``; config ``radius_m`` (metres, default 0). Deterministic:
-    computed once, one identical result per seed; ``extra`` holds the graph statistics."""
-    from ghho_jax.reference.astar import _results
+    """Registered planner ``anyangle``; config ``radius_m`` (metres) or ``clearance`` (cells, the
+    option every planner takes; the same exact radius mode), default 0. Deterministic: computed
+    once, one identical result per seed; ``extra`` holds the graph statistics."""
+    from ghho_jax.reference.astar import plan_results
 
     config = dict(config or {})
-    unknown = sorted(set(config) - {"radius_m"})
+    unknown = sorted(set(config) - {"radius_m", "clearance"})
     if unknown:
-        raise InputError("config", unknown, "unknown option(s); anyangle takes radius_m")
+        raise InputError("config", unknown, "unknown option(s); anyangle takes radius_m or clearance")
+    if "radius_m" in config and "clearance" in config:
+        raise InputError("clearance", config["clearance"], "give radius_m (metres) or clearance "
+                         "(cells), not both")
     radius_m = float(check_number("radius_m", config.get("radius_m", 0.0), nonnegative=True))
+    radius = radius_m / grid_map.resolution
+    if "clearance" in config:
+        radius = float(check_number("clearance", config["clearance"], nonnegative=True))
     start = grid_map.check_cell("start", start)
     goal = grid_map.check_cell("goal", goal)
     t0 = time.perf_counter()
-    sol = solve_anyangle(grid_map.occupancy, start, goal, radius_m / grid_map.resolution)
+    sol = solve_anyangle(grid_map.occupancy, start, goal, radius)
     elapsed = time.perf_counter() - t0
-    return _results("anyangle", seeds, sol.path, sol.length, elapsed, grid_map.resolution,
-                    sol.reason, extra=sol.stats)
+    return plan_results("anyangle", seeds, sol.path, sol.length, elapsed, grid_map.resolution,
+                        sol.reason, extra=sol.stats)

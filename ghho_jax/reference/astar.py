@@ -20,6 +20,10 @@ many queries on one map share it.
 The length is recounted from the path as ``n_orthogonal + sqrt(2) * n_diagonal`` moves (not the
 floating Dijkstra sum), so it reproduces the ``.scen`` lengths to rounding.
 
+Clearance (option ``clearance = c`` cells, default 0): a cell is a node only if its centre keeps
+distance ``>= c`` from the blocked set and the outside, and a move only if its segment does
+(exact, :func:`ghho_jax.reference.columns.segments_clear`); the graph is cached per (map, c).
+
 Coordinates: ``start``/``goal`` are integer cells ``(x, y)`` (``occupancy[y, x]``); the returned
 path is the sequence of cell centres in *grid coordinates* (``cell + 0.5``), shape ``(N, 2)``.
 """
@@ -52,24 +56,34 @@ def _check_cells(occ: np.ndarray, start: Any, goal: Any) -> tuple[tuple[int, int
 
 
 @functools.lru_cache(maxsize=8)
-def _grid_graph_cached(key: bytes, shape: tuple[int, int]) -> csr_matrix:
+def _grid_graph_cached(key: bytes, shape: tuple[int, int], clearance: float = 0.0) -> csr_matrix:
     occ = np.frombuffer(key, dtype=bool).reshape(shape)
-    return _grid_graph(occ)
+    return _grid_graph(occ, clearance)
 
 
-def _grid_graph(occ: np.ndarray) -> csr_matrix:
+def _grid_graph(occ: np.ndarray, clearance: float = 0.0) -> csr_matrix:
     """Sparse (H*W, H*W) upper-triangular adjacency of the 8-connected, no-corner-cutting graph.
 
-    Node id of cell (x, y) is ``y * W + x``; blocked cells are isolated nodes."""
+    Node id of cell (x, y) is ``y * W + x``; blocked cells are isolated nodes. ``clearance > 0``:
+    nodes and moves as the module docstring says."""
+    from ghho_jax.geometry import inflate_occupancy
+    from ghho_jax.reference.columns import segments_clear
+
     h, w = occ.shape
-    free = ~occ
+    free = ~(inflate_occupancy(occ, clearance) if clearance > 0 else occ)
     ids = np.arange(h * w).reshape(h, w)
     rows, cols, vals = [], [], []
 
     def add(mask: np.ndarray, src: np.ndarray, dst: np.ndarray, cost: float) -> None:
-        rows.append(src[mask])
-        cols.append(dst[mask])
-        vals.append(np.full(int(mask.sum()), cost))
+        src, dst = src[mask], dst[mask]
+        if clearance > 0 and len(src):
+            a = np.stack([src % w, src // w], 1) + 0.5
+            b = np.stack([dst % w, dst // w], 1) + 0.5
+            keep = segments_clear(occ, a, b, clearance)
+            src, dst = src[keep], dst[keep]
+        rows.append(src)
+        cols.append(dst)
+        vals.append(np.full(len(src), cost))
 
     # right: (x, y) -> (x + 1, y)
     add(free[:, :-1] & free[:, 1:], ids[:, :-1], ids[:, 1:], 1.0)
@@ -94,8 +108,9 @@ def _octile_length(cells: np.ndarray) -> float:
 
 
 def astar(occupancy: np.ndarray, start: tuple[int, int],
-          goal: tuple[int, int]) -> tuple[np.ndarray | None, float]:
-    """Shortest 8-connected path (diagonal cost sqrt(2), no corner cutting).
+          goal: tuple[int, int], clearance: float = 0.0) -> tuple[np.ndarray | None, float]:
+    """Shortest 8-connected path (diagonal cost sqrt(2), no corner cutting; with ``clearance``
+    cells > 0 only cells and moves that keep that distance, module docstring).
 
     Returns ``(path, length)``: ``path`` the cell centres in grid coordinates, float64 ``(N, 2)``,
     ``length`` in cells; ``(None, inf)`` if the goal is unreachable. Bad inputs (not a 2-D grid,
@@ -105,7 +120,7 @@ def astar(occupancy: np.ndarray, start: tuple[int, int],
     h, w = occ.shape
     if (sx, sy) == (gx, gy):
         return np.array([[sx + 0.5, sy + 0.5]]), 0.0
-    graph = _grid_graph_cached(occ.tobytes(), occ.shape)
+    graph = _grid_graph_cached(occ.tobytes(), occ.shape, float(clearance))
     s, g = sy * w + sx, gy * w + gx
     dist, pred = dijkstra(graph, directed=False, indices=s, return_predecessors=True)
     if not np.isfinite(dist[g]):
@@ -123,28 +138,33 @@ def astar(occupancy: np.ndarray, start: tuple[int, int],
     return cells + 0.5, _octile_length(cells)
 
 
-def _no_options(algo: str, config: dict | None) -> None:
-    if config:
-        raise InputError("config", sorted(config), f"{algo} takes no options")
-
-
 @register("astar")
 def plan_astar(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                config: dict | None = None) -> list[PlanResult]:
     """Registered planner ``astar``: deterministic, one identical result per seed (the path is
-    computed once; ``time_s`` is the wall time of that computation)."""
-    _no_options("astar", config)
+    computed once; ``time_s`` is the wall time of that computation). Config ``clearance``
+    (cells, default 0)."""
+    from ghho_jax.reference.columns import check_clearance
+
+    config = dict(config or {})
+    unknown = sorted(set(config) - {"clearance"})
+    if unknown:
+        raise InputError("config", unknown, "unknown option(s); astar takes clearance")
+    clearance = check_clearance(config.get("clearance", 0.0))
     start = grid_map.check_cell("start", start)
     goal = grid_map.check_cell("goal", goal)
     t0 = time.perf_counter()
-    path, length = astar(grid_map.occupancy, start, goal)
+    path, length = astar(grid_map.occupancy, start, goal, clearance)
     elapsed = time.perf_counter() - t0
-    return _results("astar", seeds, path, length, elapsed, grid_map.resolution,
-                    "unreachable" if path is None else None)
+    reason = None
+    if path is None:
+        reason = "unreachable" if clearance <= 0 else f"unreachable at clearance {clearance:g}"
+    return plan_results("astar", seeds, path, length, elapsed, grid_map.resolution, reason)
 
 
-def _results(algo: str, seeds: list[int], path: np.ndarray | None, length: float, elapsed: float,
+def plan_results(algo: str, seeds: list[int], path: np.ndarray | None, length: float, elapsed: float,
              resolution: float, reason: str | None, extra: dict | None = None) -> list[PlanResult]:
+    """One identical :class:`PlanResult` per seed for a deterministic planner."""
     ok = path is not None
     pts = path if ok else np.zeros((0, 2))
     turns = metrics.count_turns(pts) if ok else 0

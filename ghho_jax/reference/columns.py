@@ -113,6 +113,16 @@ def _boundary_squares(occ: np.ndarray, pad: int) -> np.ndarray:
     return np.stack([xs - pad, ys - pad], 1).astype(np.float64)
 
 
+def segments_clear(occupancy: np.ndarray, a: np.ndarray, b: np.ndarray, c: float) -> np.ndarray:
+    """Exact: segment ``a[i] -> b[i]`` (grid coordinates, endpoints inside the map) keeps Euclidean
+    distance ``>= c`` from every blocked square and from the outside of the map."""
+    a, b = np.asarray(a, np.float64).reshape(-1, 2), np.asarray(b, np.float64).reshape(-1, 2)
+    if c <= 0:
+        return np.ones(len(a), bool)
+    squares = _boundary_squares(np.asarray(occupancy, bool), int(math.ceil(c)) + 1)
+    return _clear_segments(squares, a, b, c)
+
+
 def _clear_segments(squares: np.ndarray, a: np.ndarray, b: np.ndarray, c: float,
                     budget: int = 4_000_000) -> np.ndarray:
     """Exact: distance from each segment ``a[i] -> b[i]`` to the squares is ``>= c``. Squares whose
@@ -272,7 +282,7 @@ def plan_column_dp(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int]
     """Registered planner ``column_dp``: the exact optimum of the column encoding
     (:func:`column_optimum`); config ``clearance`` (cells, default 0). Deterministic: one
     identical result per seed."""
-    from ghho_jax.reference.astar import _results
+    from ghho_jax.reference.astar import plan_results
 
     config = dict(config or {})
     unknown = sorted(set(config) - {"clearance"})
@@ -289,5 +299,5 @@ def plan_column_dp(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int]
               else bool(polyline_free(GridIndex.build(grid_map.occupancy), sol.path)))
         if not ok:   # pragma: no cover - the table is the exact test
             raise RuntimeError("column_dp path failed the exact check")
-    return _results("column_dp", seeds, sol.path, sol.length, elapsed, grid_map.resolution,
+    return plan_results("column_dp", seeds, sol.path, sol.length, elapsed, grid_map.resolution,
                     sol.reason, extra={"units": sol.frame.units, "transpose": sol.frame.transpose})
