@@ -40,7 +40,7 @@ def _write(path: pathlib.Path, payload: dict) -> None:
 
 def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path,
               failed=()) -> dict:
-    from ghho_jax.nav.navigate import navigate
+    from ghho_jax.nav.navigate import GLOBAL_ALGOS, navigate
     from ghho_jax.nav.stats import summarise
     from ghho_jax.versions import package_versions
 
@@ -66,7 +66,7 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
                                     if row["reached"] and opt else None)
         rows.append(row)
     payload = {"name": name, "planner": planner, "profile": args.profile, "backend": args.backend,
-               "global_algo": args.global_algo or ("hho" if planner == "hho" else "ghho"),
+               "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
                "overrides": overrides, "seeds": list(seeds), "episodes": rows,
                "summary": summarise(rows), "scenarios_not_made": list(failed),
                "wall_s": wall, "timings": res.timings, "note": res.note,

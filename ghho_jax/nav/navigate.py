@@ -6,10 +6,12 @@ Planners (``NAV_PLANNERS``)
   points become the improved DWA's subgoals in turn (``targeting="keypoints"``); no recovery, no
   replanning.
 * ``ghho-dwa-replan`` -- the practical mode we recommend (beyond the paper): the improved DWA
-  follows the GHHO route by progress and aims at a visible point ahead on it
-  (``targeting="path"``), recovers from stalls, and replans with GHHO on what it knows when the
-  route ahead is blocked by a sensed box or a recovery did not help
-  (:mod:`ghho_jax.dwa.controller`, :mod:`ghho_jax.nav.planning`).
+  follows the global route by progress and aims at a visible point ahead on it
+  (``targeting="path"``), recovers from stalls, and replans on what it knows when the route ahead
+  is blocked by a sensed box or a recovery did not help (:mod:`ghho_jax.dwa.controller`,
+  :mod:`ghho_jax.nav.planning`). Its global planner is ``ghho+``: GHHO with the any-angle
+  refinement of its best hawks (beyond the paper; the faithful GHHO's paths run 10-20 % longer
+  on paper-50 and the robot drives them).
 * ``dwa`` -- the traditional DWA aimed at the goal (no global plan).
 * ``hho``, ``ghho`` -- the global path followed blindly (:mod:`ghho_jax.nav.followers`).
 
@@ -45,7 +47,10 @@ BACKENDS = ("kinematic", "native", "mjx")
 DEFAULT_PROFILE = "paper"
 TURN_ANGLE_TOL = math.radians(10.0)
 TURN_SIMPLIFY = 0.5          # x radius: RDP tolerance of a driven trajectory before counting turns
-GLOBAL_DEFAULTS = {"population": 20, "iterations": 40}
+#: The global planner of each navigation planner (``global_algo`` overrides it): the paper's
+#: fusion uses the faithful GHHO; the practical mode GHHO with the any-angle refinement of its
+#: best hawks (``ghho+``, a named option beyond the paper).
+GLOBAL_ALGOS = {"hho": "hho", "ghho": "ghho", "ghho-dwa": "ghho", "ghho-dwa-replan": "ghho+"}
 
 #: The DWA settings every navigation planner shares (robot and sensor model; each documented in
 #: :class:`ghho_jax.dwa.config.DWAConfig`).
@@ -149,9 +154,8 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     if max_steps is None:
         max_steps = max(default_max_steps(sc, cfg.dwa) for sc in scs)
     max_steps = int(check_number("max_steps", max_steps, integer=True, minimum=1))
-    algo = global_algo or ("hho" if planner == "hho" else "ghho")
-    gconf = dict(GLOBAL_DEFAULTS if algo in ("ghho", "hho", "ghho+") else {})
-    gconf.update(global_config or {})
+    algo = global_algo or GLOBAL_ALGOS.get(planner, "ghho")
+    gconf = dict(global_config or {})
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     n = len(seeds)
