@@ -79,22 +79,86 @@ def test_ghho_solves_small_map(ghho_runs):
         assert polyline_free(idx, np.asarray(sc["path"]))
 
 
-@pytest.mark.slow
-def test_ghho_and_hho_solve_a_movingai_scenario():
+def test_ghho_on_a_movingai_scenario_uses_the_column_encoding():
+    """A start/goal pair not in the first/last column: the generalised column encoding (slices
+    along the dominant axis), no fall-back to an A* route."""
     from ghho_jax.maps import load_map, read_scen
 
-    gm = load_map(DATA / "room-32-32-4.map")
-    entry = read_scen(DATA / "room-32-32-4.scen")[20]
+    gm = load_map(DATA / "random-32-32-10.map")
+    entry = read_scen(DATA / "random-32-32-10.scen")[40]
     idx = GridIndex.build(gm.occupancy)
-    for algo in ("ghho", "hho"):
-        res = planning.get_planner(algo)(gm, entry.start, entry.goal, seeds=[0, 1],
-                                         config={"population": 20, "iterations": 40})
-        assert all(r.success for r in res), [r.reason for r in res]
-        for r in res:
-            assert r.extra["encoding"] == "waypoints"
-            assert polyline_free(idx, r.path)
-            assert r.length >= math.dist(entry.start, entry.goal) - 1e-9
-            assert r.length <= 1.5 * entry.optimal_length
+    res = planning.get_planner("ghho")(gm, entry.start, entry.goal, seeds=[0, 1], config=CFG)
+    assert all(r.success for r in res), [r.reason for r in res]
+    for r in res:
+        assert r.extra["encoding"] == "column" and "fallback" not in r.extra
+        assert polyline_free(idx, r.path)
+        assert r.length >= math.dist(entry.start, entry.goal) - 1e-9
+        assert r.length <= 1.5 * entry.optimal_length
+
+
+def test_faithful_ghho_is_fed_no_exact_planner(monkeypatch):
+    """No A*, DP or any-angle call anywhere in the faithful GHHO, also for a start/goal pair that
+    is not in the first/last column (the former "auto" encoding used an A* route there)."""
+    import sys
+
+    def forbidden(*a, **k):
+        raise AssertionError("the faithful GHHO called an exact planner")
+
+    for mod, names in (("ghho_jax.reference.astar", ["astar"]),
+                       ("ghho_jax.reference.anyangle", ["anyangle", "solve_anyangle"]),
+                       ("ghho_jax.reference.columns", ["column_optimum"]),
+                       ("ghho_jax.reference", ["astar", "anyangle", "column_optimum"])):
+        for n in names:
+            monkeypatch.setattr(sys.modules[mod], n, forbidden)
+    res = planning.get_planner("ghho")(MAP, (1, 2), (8, 7), seeds=[0], config=CFG)
+    assert res[0].success and res[0].extra["encoding"] == "column"
+    with pytest.raises(AssertionError, match="exact planner"):    # the guard does bite
+        planning.get_planner("ghho+")(MAP, (1, 2), (8, 7), seeds=[0], config=CFG)
+
+
+@pytest.mark.slow
+def test_faithful_mutation_leaves_only_feasible_hawks():
+    """Every hawk of the initial population and of the final one is collision-free on paper-40
+    (mutation, then the discard of moves it could not fix). The check can fail: without the
+    discard rule, moves the mutation could not fix stay in the population."""
+    import jax
+    import jax.numpy as jnp
+    from ghho_jax.maps import builtin_scenario
+    from ghho_jax.planners import common, hho
+
+    on = {"chaotic_init": True, "segmented": True, "mutation": True}
+    sc = builtin_scenario("paper-40")
+    params = common.make_params(hho.HHOParams, {**on, **CFG})
+    out, spec, prob_np, _, _, _ = common.run_batch("ghho", hho.run, params, sc.grid_map,
+                                                   sc.start, sc.goal, [0, 1, 2, 3])
+    assert (out.final_fit < float(prob_np.penalty)).all()
+    _, _, prob_dev, _ = common.problem_for(sc.grid_map, sc.start, sc.goal, params)
+    static = common.static_params(params)
+    st = jax.jit(lambda k: hho.init(static, spec, jax.tree.map(jnp.asarray, prob_dev), k))(
+        jax.random.key(5))
+    assert (np.asarray(st.fit) < float(prob_np.penalty)).all()
+    params = common.make_params(hho.HHOParams, {**on, **CFG, "infeasible": "penalty"})
+    out, _, prob_np, _, _, _ = common.run_batch("ghho", hho.run, params, sc.grid_map, sc.start,
+                                                sc.goal, [0, 1, 2, 3])
+    assert (out.final_fit >= float(prob_np.penalty)).any()
+
+
+def test_clearance_option_for_ghho_and_hho():
+    from ghho_jax.geometry import path_clearance
+
+    occ = np.zeros((12, 12), bool)
+    occ[4:8, 4:8] = True
+    occ[0:3, 9] = True
+    gm = GridMap(occ)
+    for algo in ("ghho", "hho", "ghho+"):
+        for c in (0.0, 1.2):
+            res = planning.get_planner(algo)(gm, (1, 2), (10, 9), seeds=[0, 1],
+                                             config={**CFG, "clearance": c})
+            for r in res:
+                assert r.success, (algo, c, r.reason)
+                assert path_clearance(occ, r.path) >= c
+    res = planning.get_planner("ghho")(gm, (1, 2), (10, 9), seeds=[0], config={**CFG, "clearance": 4.0})
+    assert not res[0].success and "clearance" in res[0].reason
 
 
 def test_default_ghho_feasible_on_paper_40_small_budget():
@@ -115,12 +179,20 @@ def test_default_ghho_feasible_on_paper_40_small_budget():
 
 
 def test_improved_preset_keeps_the_raw_result_and_is_never_longer():
+    from ghho_jax.reference import anyangle
+
     res = planning.get_planner("ghho+")(MAP, START, GOAL, seeds=[1, 2], config=CFG)
     idx = GridIndex.build(MAP.occupancy)
+    opt = anyangle(MAP.occupancy, START, GOAL)[1]
     for r in res:
         assert r.success and r.algo == "ghho+" and polyline_free(idx, r.path)
         assert r.length <= r.extra["raw"]["length"] + 1e-9
         assert r.extra["refine_s"] >= 0
+        assert r.length == pytest.approx(opt, rel=5e-3)
+    # no column path (a wall with a gap behind the start): ghho+ falls back to the refined A* route
+    walled = GridMap(np.array([[c == "#" for c in r] for r in ["...#..", "...#..", "...#..", "......"]]))
+    (r,) = planning.get_planner("ghho+")(walled, (1, 0), (4, 0), seeds=[0], config=CFG)
+    assert r.success and r.extra["fallback"] == "astar+refine" and "no column path" in r.extra["ghho_reason"]
     with pytest.raises(planning_error()):
         planning.get_planner("ghho+")(MAP, START, GOAL, seeds=[0], config={"refine_top": 0})
 
@@ -147,7 +219,7 @@ def test_plan_many_matches_single_problem_runs_and_reports_unreachable():
     seeds = [0, 1, 3]
     many = get_planner_many("ghho")(gm, starts, goals, seeds=seeds, config=cfg)
     assert [r.seed for r in many] == seeds
-    assert not many[2].success and "reachable" in many[2].reason
+    assert not many[2].success and "no column path" in many[2].reason
     assert many[1].success and tuple(many[1].path[-1]) == (13.5, 9.5)
     for s, g, sd, r in zip(starts[:1], goals[:1], seeds[:1], many[:1]):
         one = get_planner("ghho")(gm, s, g, seeds=[sd], config=cfg)[0]

@@ -88,11 +88,16 @@ def test_results_feasible_and_curve_monotone(runs):
     {"population": 1}, {"iterations": 0}, {"levy_beta": float("nan")}, {"population": 2.5},
     {"segmented": True, "global_hawks": 60}, {"mutation": "yes"}, {"colour": 1},
     {"encoding": "zigzag"}, {"box": -1.0}, {"mutation_tries": 0}, {"mutation_slots": -1},
-    {"mutation_slots": 2.5},
+    {"mutation_slots": 2.5}, {"mutation_pool": "all"}, {"mutation_pick": 3},
+    {"mutation_rounds": 0}, {"infeasible": "keep"}, {"clearance": -0.5},
+    {"clearance": float("inf")}, {"encoding": "waypoints", "clearance": 0.5},
+    {"chaos_seq": "dimension"}, {"refine_astar": True},
 ])
 def test_bad_config(config):
-    with pytest.raises(InputError):
+    with pytest.raises(InputError) as err:
         planning.get_planner("hho")(MAP, START, GOAL, seeds=[0], config=config)
+    field = err.value.field
+    assert field in config or field in ("config", "D") or field.startswith("chaos"), field
 
 
 def test_bad_seeds_and_cells():
@@ -111,4 +116,5 @@ def test_unreachable_goal_is_a_failure_not_an_error():
     occ = np.zeros((5, 5), bool)
     occ[:, 2] = True
     res = planning.get_planner("hho")(GridMap(occ), (0, 0), (4, 4), seeds=[0, 1], config=CFG)
-    assert [r.success for r in res] == [False, False] and all(r.reason for r in res)
+    assert [r.success for r in res] == [False, False]
+    assert all("no column path" in r.reason for r in res)
