@@ -14,7 +14,10 @@ planning the way the paper's MATLAB baseline [29] does:
   :func:`ghho_jax.geometry.polyline_free`).
 * An ant succeeds when it steps on the goal cell. It fails for this iteration when it has no
   allowed neighbour (dead end) or has made ``max_steps`` moves (default ``H * W``, which no simple
-  path can exceed, so by default only dead ends fail).
+  path can exceed, so by default only dead ends fail). A failed ant's tour is discarded and the
+  ant walks again, up to ``redraw`` times per iteration (default 3; "paths that fail to avoid
+  obstacles are discarded", Sec. 2.2.3, the way the paper ran its baselines); one still failed
+  after that lays no pheromone.
 * After all ants have walked: ``tau <- (1 - rho) * tau + sum_k Q / L_k`` over the edges of every
   successful ant ``k`` (``L_k`` its length in cells), i.e. the Ant-System "ant-cycle" update.
 * The best path over all iterations is returned.
@@ -88,6 +91,7 @@ class ACOParams:
     rho: float = 0.1        # evaporation
     q: float = 1.0          # deposit constant Q
     max_steps: int | None = None   # moves per ant before it fails; None = H * W
+    redraw: int = 3                # new walks of a failed ant per iteration
 
     def __post_init__(self) -> None:
         _validate_common(self)
@@ -107,6 +111,7 @@ def _validate_common(p: Any) -> None:
     set_("q", float(check_number("q", p.q, positive=True)))
     if p.max_steps is not None:
         set_("max_steps", int(check_number("max_steps", p.max_steps, integer=True, minimum=1)))
+    set_("redraw", int(check_number("redraw", p.redraw, integer=True, minimum=0)))
 
 
 def _from_config(cls: type, config: dict[str, Any] | None) -> Any:
@@ -247,7 +252,8 @@ def _deposit(cells: Any, n: Any, length: Any, success: Any, q: Any, ctx: Context
 
 def _run_one(key_data: Any, free: Any, start: Any, goal: Any, alpha: Any, beta: Any, rho: Any,
              q: Any, op_params: Any, *, height: int, width: int, ants: int, iterations: int,
-             max_steps: int, population_op: PopulationOp | None) -> tuple[Any, Any, Any, Any]:
+             max_steps: int, population_op: PopulationOp | None,
+             redraw: int = 3) -> tuple[Any, Any, Any, Any]:
     import jax
     import jax.numpy as jnp
 
@@ -268,7 +274,18 @@ def _run_one(key_data: Any, free: Any, start: Any, goal: Any, alpha: Any, beta: 
         tau, best_cells, best_n, best_len = carry
         k_it = jax.random.fold_in(key, it)
         k_walk, k_op = jax.random.split(k_it)
-        cells, n, length, success = walk(jax.random.split(k_walk, ants), tau.reshape(n_cells, 8))
+        tau2 = tau.reshape(n_cells, 8)
+        cells, n, length, success = walk(jax.random.split(k_walk, ants), tau2)
+
+        def again(c):                   # re-walk the failed ants (their tours are discarded)
+            r, cells, n, length, success = c
+            c2, n2, l2, s2 = walk(jax.random.split(jax.random.fold_in(k_walk, r + 1), ants), tau2)
+            take = ~success
+            return (r + 1, jnp.where(take[:, None], c2, cells), jnp.where(take, n2, n),
+                    jnp.where(take, l2, length), jnp.where(take, s2, success))
+
+        _, cells, n, length, success = jax.lax.while_loop(
+            lambda c: (c[0] < redraw) & ~c[4].all(), again, (0, cells, n, length, success))
         cand = (cells, n, length, success)
         if population_op is not None:
             cells, n, length, success = population_op(k_op, cells, n, length, success, ctx,
@@ -292,13 +309,13 @@ def _run_one(key_data: Any, free: Any, start: Any, goal: Any, alpha: Any, beta: 
 
 
 def _block_fn(height: int, width: int, ants: int, iterations: int, max_steps: int,
-              population_op: PopulationOp | None) -> Callable:
+              population_op: PopulationOp | None, redraw: int = 3) -> Callable:
     """``(keys (b, 2) uint32, shared args) -> outputs (b, ...)``: the colony vmapped over seeds,
     for :func:`ghho_jax.planners.common.sharded_call`."""
     import jax
 
     one = functools.partial(_run_one, height=height, width=width, ants=ants, iterations=iterations,
-                            max_steps=max_steps, population_op=population_op)
+                            max_steps=max_steps, population_op=population_op, redraw=redraw)
     return lambda keys, shared: jax.vmap(one, in_axes=(0,) + (None,) * 8)(keys, *shared)
 
 
@@ -330,7 +347,7 @@ def solve(grid_map: Any, start: Any, goal: Any, *, seeds: list[int], params: Any
     shared = (free, np.int32(sy * w + sx), np.int32(gy * w + gx), np.float32(params.alpha),
               np.float32(params.beta), np.float32(params.rho), np.float32(params.q),
               np.asarray(op_params, np.float32))
-    static = (h, w, params.ants, params.iterations, max_steps, population_op)
+    static = (h, w, params.ants, params.iterations, max_steps, population_op, params.redraw)
     out, compile_s, elapsed = sharded_call(("aco",) + static, _block_fn(*static), keys, shared,
                                            **params_devices(params))
     best_cells, best_n, best_len, conv = out

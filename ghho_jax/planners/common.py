@@ -41,7 +41,7 @@ from ghho_jax.planners import encoding as enc
 from ghho_jax.planning import PlanResult
 
 HOST_FIELDS = ("shortcut", "encoding", "waypoints", "box", "column_relative", "clearance",
-               "refine", "refine_top", "refine_astar")
+               "refine", "refine_top", "refine_astar", "refine_band")
 #: What happens to an individual that is still infeasible after the (optional) mutation:
 #: "discard" -- a move to it is thrown away (the individual keeps its position), an initial one is
 #: re-drawn (:func:`ghho_jax.planners.encoding.random_walk_rows`, column encoding); "penalty" -- it
@@ -162,6 +162,10 @@ def check_common(p) -> None:
     check_number("refine_top", p.refine_top, integer=True, minimum=1, maximum=p.population)
     if getattr(p, "refine_astar", False) and not p.refine:
         raise InputError("refine_astar", True, "needs refine=True")
+    band = getattr(p, "refine_band", 0.0)
+    check_number("refine_band", band, nonnegative=True)
+    if band > 0 and not p.refine:
+        raise InputError("refine_band", band, "needs refine=True")
     if p.waypoints is not None:
         check_number("waypoints", p.waypoints, integer=True, minimum=1)
     if p.box is not None:
@@ -346,7 +350,9 @@ def run_batch(name: str, run_fn: Callable, params, grid_map, start, goal, seeds)
 def static_params(params):
     """``params`` with the host-only fields at their defaults (they shape the problem, not the
     compiled program), so runs that differ only there share one executable."""
-    return dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS})
+    names = {f.name for f in dataclasses.fields(params)}
+    return dataclasses.replace(params, **{f: getattr(type(params)(), f) for f in HOST_FIELDS
+                                          if f in names})
 
 
 def _trivial(name: str, params, grid_map, start, goal, seeds) -> list[PlanResult] | None:
@@ -408,10 +414,28 @@ def _failed(name, params, grid_map, start, goal, seed, reason) -> PlanResult:
     if getattr(params, "refine_astar", False):
         p = astar_route(grid_map, start, goal, params.clearance)
         if p is not None:
+            extra = {}
+            band = float(getattr(params, "refine_band", 0.0))
+            if band > 0 and params.clearance <= 0:
+                p = _band_search(grid_map, start, goal, [p], band, p, extra)
             res = _host_result(name, seed, p, grid_map, None)
-            res.extra.update(fallback="astar+refine", ghho_reason=reason)
+            res.extra.update(fallback="astar+refine", ghho_reason=reason, **extra)
             return res
     return _unreachable(name, seed, reason)
+
+
+def _band_search(grid_map, start, goal, paths, band, path, extra):
+    """Option ``refine_band`` (beyond the paper): the exact any-angle shortest path through the
+    convex corners within ``band`` cells of ``paths``
+    (:func:`ghho_jax.reference.anyangle.anyangle_near`), kept if shorter and exact-checked."""
+    from ghho_jax.reference.anyangle import anyangle_near
+
+    near, _ = anyangle_near(grid_map.occupancy, tuple(start), tuple(goal), paths, band)
+    if near is not None and path_length(near) < path_length(path) - 1e-12 \
+            and path_ok_map(grid_map, near):
+        extra["from"] = "band"
+        return near
+    return path
 
 
 def astar_route(grid_map, start, goal, clearance: float = 0.0, corners=None):
@@ -484,12 +508,18 @@ def _result(name, params, grid_map, start, goal, spec, prob_np, info, out: RunOu
                         "turns": count_turns(path)}
         path = refine_result(spec, prob_np, info, grid_map, corners, path, out, i,
                              params.refine_top, clearance)
+        seeds_for_band = [np.asarray(extra["raw"]["path"]), path]
         if getattr(params, "refine_astar", False):
             a = astar_route(grid_map, start, goal, clearance, corners)
             extra["astar_refined_length"] = None if a is None else path_length(a, res)
-            if a is not None and path_length(a) < path_length(path) - 1e-12:
-                path = a
-                extra["from"] = "astar+refine"
+            if a is not None:
+                seeds_for_band.append(a)
+                if path_length(a) < path_length(path) - 1e-12:
+                    path = a
+                    extra["from"] = "astar+refine"
+        band = float(getattr(params, "refine_band", 0.0))
+        if band > 0 and clearance <= 0:
+            path = _band_search(grid_map, start, goal, seeds_for_band, band, path, extra)
         extra["refine_s"] = time.perf_counter() - t0
         time_s += extra["refine_s"]
     if ok and params.shortcut:

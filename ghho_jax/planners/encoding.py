@@ -21,8 +21,8 @@ An individual is a real vector ``x`` of ``D`` genes inside the box ``[lb, ub]``,
     ``column_relative=True``: gene ``u`` is a row *offset* in ``[-(H' - 1), H' - 1]`` from the
     straight start-goal line (HHO's pull towards the origin of the search space then pulls
     towards the line instead of row 0).
-    Static shapes: the unit count is padded to a few sizes per map (:func:`unit_bucket`: the
-    largest, ``U_max = W' - 2``, and its halves), padded units sit on the goal (zero-length free
+    Static shapes: the unit count is padded to two sizes per map (:func:`unit_bucket`:
+    ``U_max = W' - 2`` and its half), padded units sit on the goal (zero-length free
     segments), so the problems of one map share a few compiled programs (``plan_many``). A problem
     whose start and goal are in adjacent slices has no unit (D = 0): its only path is the straight
     segment, decided on the host.
@@ -130,12 +130,11 @@ PER_PROBLEM = tuple(f for f in Problem._fields if f not in SHARED)
 
 
 def unit_bucket(units: int, max_units: int) -> int:
-    """The padded unit count of a column problem: the smallest of ``max_units``,
-    ``ceil(max_units / 2)``, ``ceil(max_units / 4)``, ... (>= 4) that holds ``units``."""
-    sizes = [max_units]
-    while sizes[-1] > 4:
-        sizes.append(max(4, -(-sizes[-1] // 2)))
-    return min(s for s in sizes if s >= units)
+    """The padded unit count of a column problem: ``ceil(max_units / 2)`` if it holds ``units``,
+    else ``max_units`` (two compiled programs per map orientation; a problem pays at most twice
+    its own size)."""
+    half = -(-max_units // 2)
+    return half if units <= half else max_units
 
 
 _DUMMY_INDEX = GridIndex.build(np.zeros((1, 1), bool))

@@ -113,7 +113,7 @@ def default_params():
     return HHOParams(chaotic_init=True, segmented=True, mutation=True)
 
 
-IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True}
+IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 3.0}
 
 
 @register("ghho")

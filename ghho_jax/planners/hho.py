@@ -83,6 +83,8 @@ class HHOParams:
     refine_top: int = 1              # ... of the best and the next refine_top - 1 final hawks
     refine_astar: bool = False       # beyond the paper: the refinement also starts from the A*
                                      # route (and replaces a failed run; the "ghho+" preset)
+    refine_band: float = 0.0         # beyond the paper: exact any-angle search through the
+                                     # corners within this many cells of the refined paths
 
     def validate(self) -> None:
         common.check_common(self)

@@ -596,6 +596,53 @@ def _solve_radius(occ: np.ndarray, s: tuple[int, int], g: tuple[int, int],
     return AnyAngleSolution(np.asarray(pts), length, None, stats)
 
 
+def anyangle_near(occupancy: np.ndarray, start: tuple[int, int], goal: tuple[int, int],
+                  paths: list, width: float) -> tuple[np.ndarray | None, float]:
+    """The shortest any-angle path (radius 0) that bends only at convex corners within Euclidean
+    distance ``width`` (cells) of one of ``paths`` (polylines, grid coordinates): the exact
+    radius-0 graph restricted to those corners, Dijkstra. With ``width`` large enough it is
+    :func:`anyangle`; a post-pass for planners (``ghho+``), not a reference. Returns
+    ``(path, length)`` or ``(None, inf)``."""
+    from ghho_jax.geometry import point_segment_distance
+
+    occ, s, g, _ = _validate(occupancy, start, goal, 0.0)
+    if s == g:
+        return np.array([[s[0] + 0.5, s[1] + 0.5]]), 0.0
+    xy, quad, tester, eu, ev, ew, _ = _corner_graph_cached(occ.tobytes(), occ.shape)
+    n = len(xy)
+    keep = np.zeros(n, bool)
+    for p in paths:
+        p = np.asarray(p, np.float64).reshape(-1, 2)
+        if len(p) < 2 or n == 0:
+            continue
+        for k in range(0, len(p) - 1, 64):
+            a, b = p[k:k + 65][:-1], p[k + 1:k + 65]
+            d = point_segment_distance(xy[:, None, :], a[None], b[None]).min(axis=1)
+            keep |= d <= width
+    ps, pg = np.array(s, float) + 0.5, np.array(g, float) + 0.5
+    prod = quad[:, 0] * quad[:, 1]
+    km = keep[eu] & keep[ev]
+    us, vs, ws = [eu[km]], [ev[km]], [ew[km]]
+    for node, p in ((n, ps), (n + 1, pg)):
+        d = xy - p
+        cand = np.nonzero(keep & (prod * d[:, 0] * d[:, 1] <= 0))[0]
+        ok = tester(np.broadcast_to(p, (len(cand), 2)), xy[cand]) if len(cand) else np.zeros(0, bool)
+        cand = cand[ok]
+        us.append(np.full(len(cand), node))
+        vs.append(cand)
+        ws.append(np.hypot(*(xy[cand] - p).T))
+    if bool(tester(ps, pg)[0]):
+        us.append(np.array([n]))
+        vs.append(np.array([n + 1]))
+        ws.append(np.array([float(np.hypot(*(pg - ps)))]))
+    length, chain = _graph_shortest(n + 2, np.concatenate(us), np.concatenate(vs),
+                                    np.concatenate(ws), n, n + 1)
+    if chain is None:
+        return None, math.inf
+    pts = np.vstack([xy, ps, pg])[chain]
+    return pts, metrics.path_length(pts)
+
+
 # --------------------------------------------------------------------------- public API
 def solve_anyangle(occupancy: np.ndarray, start: tuple[int, int], goal: tuple[int, int],
                    radius: float = 0.0) -> AnyAngleSolution:
