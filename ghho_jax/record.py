@@ -246,6 +246,9 @@ def episode_log(result: Any, index: int) -> EpisodeLog:
     from ghho_jax.dwa.world import moving_state
     from ghho_jax.nav import setup
 
+    n_ep = len(result.scenarios)
+    if not isinstance(index, (int, np.integer)) or not 0 <= index < n_ep:
+        raise InputError("index", index, f"an episode index in [0, {n_ep})")
     sc = result.scenarios[index]
     gm = sc.grid_map
     tr = result.traces
