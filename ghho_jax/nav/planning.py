@@ -39,6 +39,8 @@ def plan_config(algo: str, cfg: ctl.ControllerConfig, grid_map: GridMap, margin:
 def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[Any]:
     from ghho_jax.planning import get_planner, get_planner_many
 
+    if algo in EACH:           # the programs the replans use too (one compile per encoding)
+        return _each(algo, [grid_map] * len(starts), list(starts), list(goals), list(seeds), config)
     many = get_planner_many(algo)
     if many is not None and len(starts) > 1:
         return many(grid_map, list(starts), list(goals), seeds=list(seeds), config=dict(config))
@@ -50,6 +52,18 @@ def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[An
 
 
 _CACHE: dict[Any, Any] = {}
+EACH = ("ghho", "ghho+", "hho")     # planners with a batched form over different maps
+
+
+def _each(algo: str, maps, starts, goals, seeds, config) -> list[Any]:
+    """``algo`` (one of :data:`EACH`) on problem i = (maps[i], starts[i], goals[i], seeds[i])."""
+    from ghho_jax.planners import common, ghho, hho
+
+    if algo == "hho":
+        return hho.plan_each_with("hho", common.make_params(hho.HHOParams, config), maps, starts,
+                                  goals, seeds)
+    return ghho.plan_each(maps, starts, goals, seeds=seeds, config=config,
+                          improved=algo == "ghho+")
 
 
 def plan_paths(scenarios: Sequence[Any], algo: str, seeds: Sequence[int],
@@ -136,29 +150,61 @@ class Replanner:
 
     def __call__(self, i: int, robot: np.ndarray, sensed: np.ndarray, t: float) -> Any:
         """A new route, ``None`` (no way left) or ``KEEP`` (keep the current route)."""
+        return self.many([(i, robot, sensed, t)])[0]
+
+    def many(self, requests: Sequence[tuple[int, np.ndarray, np.ndarray, float]]) -> list[Any]:
+        """The answers to the requests ``(episode, pose, sensed, t)`` of one pause: the ones the
+        planner must answer are planned as one batch per margin where the planner has a batched
+        form for different maps (``ghho``, ``ghho+``, ``hho``)."""
+        cfg = self.cfg
+        out: list[Any] = [KEEP] * len(requests)
+        todo = []          # (j, known map, start cell, goal cell, seed, robot xy)
+        for j, (i, robot, sensed, _t) in enumerate(requests):
+            sc = self.scenarios[i]
+            gm = sc.grid_map
+            self.calls[i] += 1
+            occ = known_occupancy(sc, sensed)
+            known = GridMap(occ, gm.resolution, gm.origin, gm.name)
+            start = _start_cell(occ, gm, robot[:2], cfg.radius / gm.resolution)
+            goal = tuple(int(v) for v in sc.goal)
+            if start is None or no_way(occ, gm, start, goal, cfg.radius):
+                self.no_way[i] = True
+                out[j] = None
+                continue
+            todo.append((j, known, start, goal, self.seeds[i] + 7919 * int(self.calls[i]),
+                         np.asarray(robot[:2], float)))
+        for margin in (cfg.plan_margin, TIGHT_MARGIN):
+            if not todo:
+                break
+            got = self._plan(todo, margin)
+            left = []
+            for item, p in zip(todo, got):
+                j, known, _, _, _, xy = item
+                if p is not None and p.success:
+                    out[j] = setup.route_from_path(known, p.path, tolerance_m=cfg.plan_margin,
+                                                   clearance_m=cfg.radius, start_m=xy, size=None)
+                else:
+                    left.append(item)
+            todo = left
+        for j, *_ in todo:
+            self.failed[requests[j][0]] += 1
+        return out
+
+    def _plan(self, todo, margin: float) -> list[Any]:
         from ghho_jax.planning import get_planner
 
-        sc = self.scenarios[i]
-        gm = sc.grid_map
-        cfg = self.cfg
-        self.calls[i] += 1
-        occ = known_occupancy(sc, sensed)
-        known = GridMap(occ, gm.resolution, gm.origin, gm.name)
-        start = _start_cell(occ, gm, robot[:2], cfg.radius / gm.resolution)
-        goal = tuple(int(v) for v in sc.goal)
-        if start is None or no_way(occ, gm, start, goal, cfg.radius):
-            self.no_way[i] = True
-            return None
-        seed = self.seeds[i] + 7919 * int(self.calls[i])
-        for margin in (cfg.plan_margin, TIGHT_MARGIN):
+        config = plan_config(self.algo, self.cfg, todo[0][1], margin, self.extra)
+        maps, starts, goals, seeds = ([t[k] for t in todo] for k in (1, 2, 3, 4))
+        if self.algo in EACH:
             try:
-                (p,) = get_planner(self.algo)(known, start, goal, seeds=[seed],
-                                              config=plan_config(self.algo, cfg, gm, margin, self.extra))
+                return _each(self.algo, maps, starts, goals, seeds, config)
             except InputError:
-                continue
-            if p.success:
-                return setup.route_from_path(known, p.path, tolerance_m=cfg.plan_margin,
-                                             clearance_m=cfg.radius, start_m=robot[:2],
-                                             size=None)
-        self.failed[i] += 1
-        return KEEP
+                return [None] * len(todo)
+        got = []
+        for m, s, g, sd in zip(maps, starts, goals, seeds):
+            try:
+                (p,) = get_planner(self.algo)(m, s, g, seeds=[sd], config=dict(config))
+            except InputError:
+                p = None
+            got.append(p)
+        return got

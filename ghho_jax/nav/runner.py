@@ -302,11 +302,12 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
             if replanner is None:
                 raise InputError("replanner", None, "the controller asks for replans (replan=True) "
                                  "but no replanner was given")
-            got = []
-            for i in ask:
-                r = replanner(int(i), np.asarray(eps.robot[i]), np.asarray(eps.ctrl.sensed[i]),
-                              float(eps.t[i]))
-                got.append(r)
+            reqs = [(int(i), np.asarray(eps.robot[i]), np.asarray(eps.ctrl.sensed[i]),
+                     float(eps.t[i])) for i in ask]
+            if hasattr(replanner, "many"):          # one batched answer for the whole pause
+                got = list(replanner.many(reqs))
+            else:
+                got = [replanner(*q) for q in reqs]
             ok = [j for j, r in enumerate(got) if isinstance(r, ctl.Route)]
             kept = ask[[j for j, r in enumerate(got) if isinstance(r, str)]]
             for j, r in enumerate(got):

@@ -599,6 +599,71 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
     return results
 
 
+def solve_each(name: str, run_fn: Callable, params, grid_maps, starts, goals, seeds) -> list[PlanResult]:
+    """Many planning problems, each on its OWN map (run ``i``: ``starts[i] -> goals[i]`` on
+    ``grid_maps[i]`` with ``seeds[i]``; the maps share one shape, e.g. a known map plus different
+    sensed obstacles): grouped by static encoding like :func:`solve_many`, every table stacked per
+    problem. A group's batch is padded to a power of two, so a stream of small batches (replanning
+    requests) compiles at most log2 programs per encoding. A run depends only on its seed, its
+    problem and the batch width."""
+    import jax
+
+    seeds = check_seeds(seeds)
+    grid_maps, starts, goals = list(grid_maps), list(starts), list(goals)
+    if not (len(grid_maps) == len(starts) == len(goals) == len(seeds)):
+        raise InputError("grid_maps", len(grid_maps),
+                         f"need one map, start and goal per seed ({len(seeds)})")
+    static = static_params(params)
+    results: list[PlanResult | None] = [None] * len(seeds)
+    groups: dict[Any, list[int]] = {}
+    built: dict[int, Any] = {}
+    for i, (gm, s, g) in enumerate(zip(grid_maps, starts, goals)):
+        s, g = validate_start_goal(gm, s, g)
+        trivial = _trivial(name, params, gm, s, g, [seeds[i]])
+        if trivial is not None:
+            results[i] = trivial[0]
+            continue
+        got = problem_for(gm, s, g, params)
+        if isinstance(got, enc.Unreachable):
+            results[i] = _failed(name, params, gm, s, g, seeds[i], str(got))
+            continue
+        built[i] = got
+        spec, prob_np, _, info = got
+        shapes = tuple(np.shape(a) for a in jax.tree.leaves(prob_np))
+        groups.setdefault((spec, shapes, bool(info.get("transpose"))), []).append(i)
+    n_devices = _n_devices(params)
+    for (spec, _, _), idx in groups.items():
+        fields = jax.tree.map(lambda *a: np.stack([np.asarray(x) for x in a]),
+                              *[built[i][2] for i in idx])
+        rows = (np.asarray([seeds[i] for i in idx], np.uint32), fields)
+        dev = params_devices(params)
+        chunk = (dev["device_batch"] or 1 << max(len(idx) - 1, 0).bit_length()) * n_devices
+
+        def block(r, _, spec=spec):
+            seed_rows, probs = r
+            keys = jax.vmap(jax.random.key)(seed_rows)
+            return jax.vmap(lambda k, p: run_fn(static, spec, p, k))(keys, probs)
+
+        parts, compile_s, run_s = [], 0.0, 0.0
+        for a in range(0, len(idx), chunk):      # fixed-size calls: one program per encoding
+            part = jax.tree.map(lambda x: x[a:a + chunk], rows)
+            n = len(part[0])
+            part = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], chunk - n, 0)]), part)
+            o, c_s, r_s = sharded_call((name, static, spec, "each"), block, part, (), **dev)
+            parts.append(jax.tree.map(lambda x: np.asarray(x)[:n], o))
+            compile_s, run_s = compile_s + c_s, run_s + r_s
+        out = RunOutput(*(np.concatenate([p[k] for p in parts]) for k in range(len(parts[0]))))
+        for j, i in enumerate(idx):
+            spec_i, prob_np, _, info = built[i]
+            gm = grid_maps[i]
+            s, g = validate_start_goal(gm, starts[i], goals[i])
+            corners = enc.convex_corners(gm.occupancy) if params.refine else None
+            results[i] = _result(name, params, gm, s, g, spec_i, prob_np, info, out, j,
+                                 seeds[i], compile_s, run_s / len(idx), len(idx), n_devices,
+                                 corners)
+    return results
+
+
 def refine_result(spec, prob_np, info, grid_map, corners, path, out: RunOutput, i: int, top: int,
                   clearance: float = 0.0) -> np.ndarray:
     """Option ``refine`` (beyond the paper): :func:`ghho_jax.planners.encoding.refine` of the

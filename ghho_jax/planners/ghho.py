@@ -144,3 +144,25 @@ def plan_improved(grid_map, start, goal, *, seeds, config=None):
     on = {"chaotic_init": True, "segmented": True, "mutation": True, **IMPROVED}
     params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
     return hho.plan_with("ghho+", params, grid_map, start, goal, seeds)
+
+
+def plan_each(grid_maps, starts, goals, *, seeds, config=None, improved: bool = False):
+    """GHHO (``improved``: ``ghho+``) for many problems, each on its own map of one shape
+    (replanning on what each robot has sensed), batched."""
+    from ghho_jax.planners import common, hho
+
+    on = {"chaotic_init": True, "segmented": True, "mutation": True,
+          **(IMPROVED if improved else {})}
+    params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
+    return hho.plan_each_with("ghho+" if improved else "ghho", params, grid_maps, starts, goals,
+                              seeds)
+
+
+@register_many("ghho+")
+def plan_many_improved(grid_map, starts, goals, *, seeds, config=None):
+    """``ghho+`` for many problems of one map at once."""
+    from ghho_jax.planners import common, hho
+
+    on = {"chaotic_init": True, "segmented": True, "mutation": True, **IMPROVED}
+    params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
+    return hho.plan_many_with("ghho+", params, grid_map, starts, goals, seeds)

@@ -252,6 +252,11 @@ def plan_many_with(name: str, params: HHOParams, grid_map, starts, goals, seeds)
     return common.solve_many(name, run, params, grid_map, starts, goals, seeds)
 
 
+def plan_each_with(name: str, params: HHOParams, grid_maps, starts, goals, seeds):
+    """Many (map, start, goal, seed) runs, each on its own map (:func:`common.solve_each`)."""
+    return common.solve_each(name, run, params, grid_maps, starts, goals, seeds)
+
+
 @register_many("hho")
 def plan_many(grid_map, starts, goals, *, seeds, config=None):
     """``plan`` for many problems of one map at once (run ``i``: ``starts[i] -> goals[i]``)."""
