@@ -1,12 +1,3 @@
-"""Population-based global planners; importing this package registers them with
-:mod:`ghho_jax.planning`: "hho", "ghho", "ssa" (this package) and "aco", "aco_ga" (if present)."""
-from ghho_jax.planners import de, ghho, hho, ssa  # noqa: F401
-
-try:
-    from ghho_jax.planners import aco  # noqa: F401
-except ImportError:
-    pass
-try:
-    from ghho_jax.planners import aco_ga  # noqa: F401
-except ImportError:
-    pass
+"""Population-based global planners: "hho", "ghho", "ghho+", "de", "random", "ssa", "aco",
+"aco_ga". Each module defines its ``plan`` functions; :mod:`ghho_jax.registry` names them and
+:func:`ghho_jax.planning.get_planner` finds them. Importing this package imports no planner."""

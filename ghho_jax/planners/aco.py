@@ -63,7 +63,7 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.metrics import count_turns, path_length
 from ghho_jax.planners.common import params_devices, sharded_call
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult
 
 HEURISTIC_EPS = 1e-3
 TAU_FLOOR = 1e-30
@@ -378,7 +378,6 @@ def solve(grid_map: Any, start: Any, goal: Any, *, seeds: list[int], params: Any
     return results
 
 
-@register("aco")
 def plan(grid_map: Any, start: Any, goal: Any, *, seeds: list[int],
          config: dict[str, Any] | None = None) -> list[PlanResult]:
     """ACO (Table 3: 50 ants, 200 iterations, alpha 2, beta 6, rho 0.1). ``config`` overrides

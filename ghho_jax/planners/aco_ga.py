@@ -40,7 +40,7 @@ from typing import Any
 from ghho_jax.errors import check_number
 from ghho_jax.planners.aco import (ACOParams, Context, _from_config, _validate_common,
                                    cells_length, path_feasible, solve)
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,7 +183,6 @@ def ga_step(key: Any, cells: Any, n: Any, length: Any, success: Any, ctx: Contex
     return cells, n, length, success
 
 
-@register("aco_ga")
 def plan(grid_map: Any, start: Any, goal: Any, *, seeds: list[int],
          config: dict[str, Any] | None = None) -> list[PlanResult]:
     """ACO_GA (Table 3: 50 ants, 200 generations, p_crossover 0.8, p_mutation 0.05, rho 0.1).

@@ -38,7 +38,7 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.metrics import count_turns, path_length
 from ghho_jax.planners import encoding as enc
-from ghho_jax.planning import PlanResult
+from ghho_jax.result import PlanResult
 
 HOST_FIELDS = ("shortcut", "encoding", "waypoints", "box", "column_relative", "clearance",
                "refine", "refine_top", "refine_astar", "refine_band")

@@ -20,7 +20,6 @@ from typing import Any, NamedTuple
 
 from ghho_jax.errors import check_number
 from ghho_jax.planners import common, encoding as enc, rng
-from ghho_jax.planning import register
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,7 +153,6 @@ run_de = _runner(de_step)
 run_random = _runner(random_step)
 
 
-@register("de")
 def plan_de(grid_map, start, goal, *, seeds, config=None):
     """Plain DE/rand/1/bin on the column encoding (a reference optimiser, not the paper)."""
     params = common.make_params(DEParams, config)
@@ -162,7 +160,6 @@ def plan_de(grid_map, start, goal, *, seeds, config=None):
     return common.solve("de", run_de, params, grid_map, start, goal, seeds)
 
 
-@register("random")
 def plan_random(grid_map, start, goal, *, seeds, config=None):
     """Random search with HHO's evaluation budget (a reference, not the paper)."""
     params = common.make_params(RandomParams, config)

@@ -1,6 +1,7 @@
 """GHHO: HHO with the paper's three improvements (Sec. 2.2, Table 1), each switchable for an
 ablation (``chaotic_init``, ``segmented``, ``mutation``; all on for "ghho"). The algorithm itself
-is :mod:`ghho_jax.planners.hho`; this module holds the improvement-specific pieces.
+is :mod:`ghho_jax.planners.hho`; the improvement-specific operators are in
+:mod:`ghho_jax.planners.ghho_ops` (re-exported here) and this module holds the GHHO planners.
 
 1. Circle-Tent chaotic initialisation, Eqs. (11)-(13), a = 0.499, x_t = 0.1, x_c = 0.9. "mod" is
    read as mod 1 (the Circle map's usual form). One chaotic sequence per run: ``x_0 ~ U(0, 1)`` from
@@ -30,8 +31,8 @@ is :mod:`ghho_jax.planners.hho`; this module holds the improvement-specific piec
    ``mutation_tries`` (8) vectorised attempts each and keeps the first feasible one (computed
    for the units that need it only, by :func:`ghho_jax.planners.encoding.repair_many`).
 
-Planners registered here
-------------------------
+Planners defined here (named in :mod:`ghho_jax.registry`)
+----------------------------------------------------------
 * ``"ghho"``: the paper's GHHO, faithful defaults (the three improvements on, Table 3 values).
 * ``"ghho+"``: a named improved preset beyond the paper, **not** the paper's algorithm:
   ``column_relative=True`` (genes are row offsets from the start-goal line, so HHO's pull to the
@@ -42,105 +43,35 @@ Planners registered here
 """
 from __future__ import annotations
 
-import math
-
-from ghho_jax.planning import register, register_many
-
-TWO_PI = 2.0 * math.pi
-
-
-def circle_map(x, xp=None):
-    """Eq. (11): ``mod(x + 0.2 - (0.5 / 2 pi) sin(2 pi x), 1)``."""
-    if xp is None:
-        import jax.numpy as xp
-    return xp.mod(x + 0.2 - (0.5 / TWO_PI) * xp.sin(TWO_PI * x), 1.0)
-
-
-def tent_map(x, a=0.499, xp=None):
-    """Eq. (12): ``x / a`` on [0, a), ``(1 - x) / (1 - a)`` on [a, 1]."""
-    if xp is None:
-        import jax.numpy as xp
-    return xp.where(x < a, x / a, (1.0 - x) / (1.0 - a))
-
-
-def circle_tent_map(x, a=0.499, xt=0.1, xc=0.9, xp=None):
-    """Eq. (13): ``x_t * tent(x) + x_c * circle(x)``."""
-    if xp is None:
-        import jax.numpy as xp
-    return xt * tent_map(x, a, xp) + xc * circle_map(x, xp)
-
-
-def circle_tent_sequence(x0, count: int, a=0.499, xt=0.1, xc=0.9):
-    """``[x_1, ..., x_count]`` of Eq. (13) from ``x_0`` (``lax.scan``)."""
-    import jax
-
-    def body(x, _):
-        nxt = circle_tent_map(x, a, xt, xc)
-        return nxt, nxt
-
-    _, seq = jax.lax.scan(body, x0, None, length=count)
-    return seq
-
-
-def circle_tent_population(key, n: int, d: int, a=0.499, xt=0.1, xc=0.9, seq: str = "run"):
-    """(n, d) chaotic values in [0, 1). ``seq="run"`` (the default): one sequence from a seeded
-    ``x_0``, hawk-major; ``"hawk"`` (beyond the paper): one sequence of length ``d`` per hawk from
-    its own seeded ``x_0``, so the hawks do not all share one phase of the 5-cycle."""
-    import jax
-
-    if seq == "hawk":
-        x0 = jax.random.uniform(key, (n,))
-        return jax.vmap(lambda v: circle_tent_sequence(v, d, a, xt, xc))(x0)
-    x0 = jax.random.uniform(key, ())
-    return circle_tent_sequence(x0, n * d, a, xt, xc).reshape(n, d)
-
-
-def global_group(fit, k: int, how: str = "worst"):
-    """Bool mask of the ``k`` hawks that keep exploring from T/2 on."""
-    import jax
-    import jax.numpy as jnp
-
-    n = fit.shape[0]
-    if how == "first":
-        return jnp.arange(n) < k
-    _, idx = jax.lax.top_k(fit, k)          # largest fitness = worst
-    return jnp.zeros(n, bool).at[idx].set(True)
+from ghho_jax.planners import common, hho
+from ghho_jax.planners.ghho_ops import (TWO_PI, circle_map, circle_tent_map,  # noqa: F401
+                                        circle_tent_population, circle_tent_sequence,
+                                        global_group, tent_map)
 
 
 def default_params():
-    from ghho_jax.planners.hho import HHOParams
-
-    return HHOParams(chaotic_init=True, segmented=True, mutation=True)
+    return hho.HHOParams(chaotic_init=True, segmented=True, mutation=True)
 
 
 IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 3.0}
 
 
-@register("ghho")
 def plan(grid_map, start, goal, *, seeds, config=None):
     """GHHO: HHO + Circle-Tent init + segmented search + hard-constraint mutation."""
-    from ghho_jax.planners import common, hho
-
     on = {"chaotic_init": True, "segmented": True, "mutation": True}
     params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
     return hho.plan_with("ghho", params, grid_map, start, goal, seeds)
 
 
-@register_many("ghho")
 def plan_many(grid_map, starts, goals, *, seeds, config=None):
     """GHHO for many problems of one map at once (run ``i``: ``starts[i] -> goals[i]``)."""
-    from ghho_jax.planners import common, hho
-
     on = {"chaotic_init": True, "segmented": True, "mutation": True}
     params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
     return hho.plan_many_with("ghho", params, grid_map, starts, goals, seeds)
 
 
-@register("ghho+")
 def plan_improved(grid_map, start, goal, *, seeds, config=None):
     """GHHO + the improved preset ``IMPROVED`` (beyond the paper; module docstring)."""
-    from ghho_jax.planners import common, hho
-
     on = {"chaotic_init": True, "segmented": True, "mutation": True, **IMPROVED}
     params = common.make_params(hho.HHOParams, {**on, **dict(config or {})})
     return hho.plan_with("ghho+", params, grid_map, start, goal, seeds)

@@ -36,9 +36,8 @@ import math
 from typing import Any, NamedTuple
 
 from ghho_jax.errors import InputError, check_number
-from ghho_jax.planners import common, ghho, rng
+from ghho_jax.planners import common, ghho_ops, rng
 from ghho_jax.planners import encoding as enc
-from ghho_jax.planning import register, register_many
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,8 +163,8 @@ def init(params: HHOParams, spec, prob, key) -> State:
     n, d = params.population, spec.dim
     k_init, k_mut = jax.random.split(key)
     if params.chaotic_init:
-        u = ghho.circle_tent_population(k_init, n, d, params.chaos_a, params.chaos_xt,
-                                        params.chaos_xc, params.chaos_seq)
+        u = ghho_ops.circle_tent_population(k_init, n, d, params.chaos_a, params.chaos_xt,
+                                            params.chaos_xc, params.chaos_seq)
     else:
         u = jax.random.uniform(k_init, (n, d))
     x = prob.lb + u * (prob.ub - prob.lb)
@@ -206,7 +205,7 @@ def step(params: HHOParams, spec, prob, state: State, s) -> State:
     explore_mode = jnp.abs(e[:, 0]) >= 1.0
     if params.segmented and params.global_hawks > 0:
         late = 2 * (state.t + 1) >= params.iterations    # paper's t = 1..T: t >= T/2
-        group = ghho.global_group(state.fit, params.global_hawks, params.global_select)
+        group = ghho_ops.global_group(state.fit, params.global_hawks, params.global_select)
         explore_mode = explore_mode | (late & group)
     dive = ~explore_mode & (esc[:, 0] < 0.5)
     besiege = jnp.where(jnp.abs(e) >= 0.5, soft, hard)
@@ -252,13 +251,11 @@ def plan_many_with(name: str, params: HHOParams, grid_map, starts, goals, seeds)
     return common.solve_many(name, run, params, grid_map, starts, goals, seeds)
 
 
-@register_many("hho")
 def plan_many(grid_map, starts, goals, *, seeds, config=None):
     """``plan`` for many problems of one map at once (run ``i``: ``starts[i] -> goals[i]``)."""
     return plan_many_with("hho", common.make_params(HHOParams, config), grid_map, starts, goals, seeds)
 
 
-@register("hho")
 def plan(grid_map, start, goal, *, seeds, config=None):
     """Plain HHO (the three GHHO improvements off unless ``config`` switches them on)."""
     params = common.make_params(HHOParams, config)

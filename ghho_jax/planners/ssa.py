@@ -30,7 +30,6 @@ from typing import Any, NamedTuple
 from ghho_jax.errors import check_number
 from ghho_jax.planners import common, rng
 from ghho_jax.planners import encoding as enc
-from ghho_jax.planning import register
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,7 +168,6 @@ def run(params: SSAParams, spec, prob, key) -> common.RunOutput:
     return common.RunOutput(state.best, state.best_fit, curve, state.px, state.pfit)
 
 
-@register("ssa")
 def plan(grid_map, start, goal, *, seeds, config=None):
     params = common.make_params(SSAParams, config)
     start, goal = common.validate_start_goal(grid_map, start, goal)

@@ -96,7 +96,7 @@ from ghho_jax import metrics
 from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import GridIndex, path_clearance, segment_free, segment_square_distance
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult, plan_results
 
 CLEARANCE_TOL = 1e-9      # a segment/arc with exact clearance >= r - CLEARANCE_TOL is accepted
 QUADRANT_TOL = 1e-12      # tangent point direction may leave the quarter by this much (rounding)
@@ -669,14 +669,11 @@ def anyangle(occupancy: np.ndarray, start: tuple[int, int], goal: tuple[int, int
     return sol.path, sol.length
 
 
-@register("anyangle")
 def plan_anyangle(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                   config: dict | None = None) -> list[PlanResult]:
     """Registered planner ``anyangle``; config ``radius_m`` (metres) or ``clearance`` (cells, the
     option every planner takes; the same exact radius mode), default 0. Deterministic: computed
     once, one identical result per seed; ``extra`` holds the graph statistics."""
-    from ghho_jax.reference.astar import plan_results
-
     config = dict(config or {})
     unknown = sorted(set(config) - {"radius_m", "clearance"})
     if unknown:

@@ -38,10 +38,9 @@ import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ghho_jax import metrics
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult, plan_results
 
 SQRT2 = math.sqrt(2.0)
 
@@ -138,7 +137,6 @@ def astar(occupancy: np.ndarray, start: tuple[int, int],
     return cells + 0.5, _octile_length(cells)
 
 
-@register("astar")
 def plan_astar(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                config: dict | None = None) -> list[PlanResult]:
     """Registered planner ``astar``: deterministic, one identical result per seed (the path is
@@ -160,18 +158,3 @@ def plan_astar(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
     if path is None:
         reason = "unreachable" if clearance <= 0 else f"unreachable at clearance {clearance:g}"
     return plan_results("astar", seeds, path, length, elapsed, grid_map.resolution, reason)
-
-
-def plan_results(algo: str, seeds: list[int], path: np.ndarray | None, length: float, elapsed: float,
-             resolution: float, reason: str | None, extra: dict | None = None) -> list[PlanResult]:
-    """One identical :class:`PlanResult` per seed for a deterministic planner."""
-    ok = path is not None
-    pts = path if ok else np.zeros((0, 2))
-    turns = metrics.count_turns(pts) if ok else 0
-    out = []
-    for seed in seeds:
-        out.append(PlanResult(algo=algo, seed=int(seed), success=ok, path=pts.copy(),
-                              length=float(length * resolution) if ok else math.inf,
-                              turns=turns, time_s=elapsed, reason=reason,
-                              extra=dict(extra or {})))
-    return out

@@ -43,7 +43,7 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import (GridIndex, inflate_occupancy, path_clearance, polyline_free,
                                segment_free, segment_square_distance)
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult, plan_results
 
 #: Largest segment table built (entries of ``(W' - 1, H', H')``); larger maps need another
 #: encoding (``encoding="waypoints"``).
@@ -276,14 +276,11 @@ def column_optimum(occupancy: np.ndarray, start: tuple[int, int], goal: tuple[in
     return ColumnSolution(frame.to_original(pts), float(cost[gy]), chain[1:-1], None, frame)
 
 
-@register("column_dp")
 def plan_column_dp(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                    config: dict | None = None) -> list[PlanResult]:
     """Registered planner ``column_dp``: the exact optimum of the column encoding
     (:func:`column_optimum`); config ``clearance`` (cells, default 0). Deterministic: one
     identical result per seed."""
-    from ghho_jax.reference.astar import plan_results
-
     config = dict(config or {})
     unknown = sorted(set(config) - {"clearance"})
     if unknown:
