@@ -46,6 +46,7 @@ from importlib import resources
 
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
+from ghho_jax.maps.io import parse_movingai_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,8 +92,6 @@ def builtin_scenario(name: str) -> BuiltinScenario:
     if not is_builtin(name):
         raise InputError("map", name, f"unknown built-in map (known: {', '.join(_SPECS)})")
     if name not in _CACHE:
-        from ghho_jax.maps.io import parse_movingai_map
-
         start, goal, resolution, description = _SPECS[name]
         text = resources.files("ghho_jax.maps").joinpath("data", f"{name}.map").read_text("ascii")
         occ = parse_movingai_map(text, source=f"builtin:{name}")

@@ -1,9 +1,9 @@
 """Reading and writing occupancy grids: MovingAI ``.map``/``.scen``, ROS map_server ``.yaml`` +
 image, plain ``.png``/``.pgm`` images, ``.npy`` arrays and ``.txt`` 0/1 grids.
 
-:func:`load_map` accepts a built-in map name (see :mod:`ghho_jax.maps.builtin`; a built-in name
-wins over a file of the same name in the working directory) or a path, and dispatches on the
-(case-insensitive) extension. :func:`save_map` writes any of these formats. Every bad input raises
+:func:`ghho_jax.maps.load_map` (:mod:`ghho_jax.maps.loader`) accepts a built-in map name or a path
+and dispatches on the (case-insensitive) extension to the readers here. :func:`save_map` writes
+any of these formats. Every bad input raises
 :class:`~ghho_jax.errors.InputError` naming the field (``map`` for the file itself) and the value.
 
 Row conventions (see :mod:`ghho_jax.maps.gridmap`)
@@ -51,7 +51,7 @@ Format details and choices where the specs are silent
 * ``.txt``: one row per line of ``0`` (free) / ``1`` (blocked); spaces and tabs between digits are
   ignored; all rows the same length; trailing blank lines allowed. Errors name ``txt line N``.
   Writer: digits without spaces.
-* Only ``.yaml`` keeps resolution and origin; for the other formats :func:`load_map` takes
+* Only ``.yaml`` keeps resolution and origin; for the other formats ``load_map`` takes
   ``resolution`` (default 1.0) and the origin is (0, 0).
 """
 from __future__ import annotations
@@ -424,49 +424,9 @@ def write_text_grid(grid_map: GridMap, path: Any) -> None:
 
 
 # --------------------------------------------------------------------------- dispatch
-def _suffix(path: Any) -> str:
+def file_suffix(path: Any) -> str:
+    """The lower-case extension of ``path`` (``""`` when it has none)."""
     return Path(os.fspath(path)).suffix.lower()
-
-
-def load_map(source: Any, *, resolution: float | None = None, unknown_as_free: bool = False,
-             threshold: float = 0.5) -> GridMap:
-    """A built-in map by name, or a map file by path (dispatch on the extension).
-
-    ``resolution`` (metres per cell, default 1.0) applies to the formats that keep none (``.map``,
-    ``.png``, ``.pgm``, ``.npy``, ``.txt``); built-ins and ``.yaml`` carry their own and passing it
-    for them is an error. ``unknown_as_free`` applies to ``.yaml``; ``threshold`` to plain images.
-    """
-    from ghho_jax.maps.builtin import builtin_scenario, is_builtin
-
-    if is_builtin(source):
-        if resolution is not None:
-            raise InputError("resolution", resolution, f"built-in map {source!r} has its own")
-        return builtin_scenario(source).grid_map
-    if isinstance(source, GridMap):
-        return source
-    if not isinstance(source, (str, os.PathLike)):
-        raise InputError("map", source, "must be a built-in map name or a file path")
-    from ghho_jax.maps.builtin import builtin_names
-
-    ext = _suffix(source)
-    if not Path(os.fspath(source)).exists():
-        hint = "" if ext else f" or built-in map name (built-ins: {', '.join(builtin_names())})"
-        raise InputError("map", str(source), f"no such file{hint}")
-    if ext not in EXTENSIONS:
-        raise InputError("map", str(source),
-                         f"unknown map format {ext or '(no extension)'!r} (known: {', '.join(EXTENSIONS)})")
-    if ext in (".yaml", ".yml"):
-        if resolution is not None:
-            raise InputError("resolution", resolution, "a .yaml map sets its own resolution")
-        return read_ros_yaml(source, unknown_as_free=unknown_as_free)
-    res = 1.0 if resolution is None else resolution
-    if ext == ".map":
-        return read_movingai_map(source, resolution=res)
-    if ext in (".png", ".pgm"):
-        return read_image(source, threshold=threshold, resolution=res)
-    if ext == ".npy":
-        return read_npy(source, resolution=res)
-    return read_text_grid(source, resolution=res)
 
 
 def save_map(grid_map: GridMap, path: Any) -> None:
@@ -475,7 +435,7 @@ def save_map(grid_map: GridMap, path: Any) -> None:
     ``.yaml``/``.yml`` also writes ``<stem>.pgm`` beside it. Other formats drop resolution/origin."""
     if not isinstance(grid_map, GridMap):
         raise InputError("grid_map", type(grid_map).__name__, "must be a GridMap")
-    ext = _suffix(path)
+    ext = file_suffix(path)
     writers = {".map": write_movingai_map, ".yaml": write_ros_yaml, ".yml": write_ros_yaml,
                ".png": write_image, ".pgm": write_image, ".npy": write_npy, ".txt": write_text_grid}
     if ext not in writers:
