@@ -24,36 +24,28 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-import importlib  # noqa: E402
-
-from ghho_jax.maps import load_map, read_scen  # noqa: E402
-from ghho_jax.reference import solve_anyangle  # noqa: E402
-from ghho_jax.reference.astar import _grid_graph_cached, astar  # noqa: E402
-
-# the package re-exports the function ``anyangle``, which shadows the submodule attribute
-aa_mod = importlib.import_module("ghho_jax.reference.anyangle")
+from ghho_jax.maps import load_map, read_scen
+from ghho_jax.reference import solve_anyangle
+from ghho_jax.reference.anyangle import clear_caches as clear_anyangle_caches
+from ghho_jax.reference.astar import astar, clear_caches as clear_astar_caches, grid_graph
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 QBOT_RADIUS_M = 0.176
 
 
 def clear_caches() -> None:
-    _grid_graph_cached.cache_clear()
-    aa_mod._corner_graph_cached.cache_clear()
-    aa_mod._tangent_graph_cached.cache_clear()
+    clear_astar_caches()
+    clear_anyangle_caches()
 
 
 def run_astar(occ, s, g):
     path, length = astar(occ, s, g)
-    graph = _grid_graph_cached(occ.tobytes(), occ.shape)
+    graph = grid_graph(occ)
     return length, {"nodes": int((~occ).sum()), "edges": int(graph.nnz)}
 
 

@@ -53,7 +53,9 @@ def select_devices(devices: int | None = None) -> list:
     return list(available[:n])
 
 
-def _batch_size(inputs: Any) -> int:
+def leading_size(inputs: Any) -> int:
+    """The common leading (batch) axis length of every leaf of ``inputs``; InputError if the
+    leaves disagree or the batch is empty."""
     import jax
 
     leaves = jax.tree.leaves(inputs)
@@ -68,7 +70,8 @@ def _batch_size(inputs: Any) -> int:
     return int(size)
 
 
-def _pad_rows(inputs: Any, target: int) -> Any:
+def pad_rows(inputs: Any, target: int) -> Any:
+    """Every leaf of ``inputs`` padded to ``target`` rows by repeating its last row."""
     import jax
 
     def pad(leaf):
@@ -105,11 +108,11 @@ def run_batch(fn: Callable, inputs: Any, *, devices: int | None = None) -> Any:
     import jax
     from jax.experimental import multihost_utils
 
-    size = _batch_size(inputs)
+    size = leading_size(inputs)
     devs = select_devices(devices)
     n = len(devs)
     padded_size = -(-size // n) * n
-    host = _pad_rows(inputs, padded_size)
+    host = pad_rows(inputs, padded_size)
     compiled, sharding = _compiled(fn, tuple(d.id for d in devs))
     global_in = jax.tree.map(
         lambda leaf: jax.make_array_from_callback(leaf.shape, sharding, lambda idx, leaf=leaf: leaf[idx]), host)
@@ -155,7 +158,7 @@ def run_chunked(fn: Callable, inputs: Any, *, chunk_size: int, devices: int | No
     from tqdm.auto import tqdm
 
     chunk_size = check_number("chunk_size", chunk_size, integer=True, minimum=1)
-    size = _batch_size(inputs)
+    size = leading_size(inputs)
     n_chunks = -(-size // chunk_size)
     folder = None
     if out_dir is not None:
@@ -181,7 +184,7 @@ def run_chunked(fn: Callable, inputs: Any, *, chunk_size: int, devices: int | No
             with np.load(cpath) as z:
                 parts.append({k: z[k] for k in z.files})
             continue
-        rows = _pad_rows(_slice_rows(inputs, start, stop), chunk_size)
+        rows = pad_rows(_slice_rows(inputs, start, stop), chunk_size)
         out = run_batch(fn, rows, devices=devices)
         out = jax.tree.map(lambda leaf: leaf[: stop - start], out)
         if cpath is not None:

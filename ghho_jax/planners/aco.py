@@ -94,14 +94,15 @@ class ACOParams:
     redraw: int = 3                # new walks of a failed ant per iteration
 
     def __post_init__(self) -> None:
-        _validate_common(self)
+        validate_common_params(self)
 
     @classmethod
     def from_config(cls, config: dict[str, Any] | None) -> "ACOParams":
-        return _from_config(cls, config)
+        return params_from_config(cls, config)
 
 
-def _validate_common(p: Any) -> None:
+def validate_common_params(p: Any) -> None:
+    """Check and normalise, in place, the options that ACO and ACO-GA parameters share."""
     set_ = lambda k, v: object.__setattr__(p, k, v)  # noqa: E731
     set_("ants", int(check_number("ants", p.ants, integer=True, minimum=1)))
     set_("iterations", int(check_number("iterations", p.iterations, integer=True, minimum=1)))
@@ -114,7 +115,7 @@ def _validate_common(p: Any) -> None:
     set_("redraw", int(check_number("redraw", p.redraw, integer=True, minimum=0)))
 
 
-def _from_config(cls: type, config: dict[str, Any] | None) -> Any:
+def params_from_config(cls: type, config: dict[str, Any] | None) -> Any:
     """``cls`` from ``config``; the sharding keys ``devices`` and ``device_batch`` (see
     :func:`ghho_jax.planners.common.sharded_call`) ride on the instance, outside its fields."""
     from ghho_jax.planners.common import with_devices

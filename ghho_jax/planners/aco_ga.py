@@ -38,8 +38,8 @@ import dataclasses
 from typing import Any
 
 from ghho_jax.errors import check_number
-from ghho_jax.planners.aco import (ACOParams, Context, _from_config, _validate_common,
-                                   cells_length, path_feasible, solve)
+from ghho_jax.planners.aco import (ACOParams, Context, cells_length, params_from_config,
+                                   path_feasible, solve, validate_common_params)
 from ghho_jax.result import PlanResult
 
 
@@ -52,14 +52,14 @@ class ACOGAParams(ACOParams):
     p_mutation: float = 0.05
 
     def __post_init__(self) -> None:
-        _validate_common(self)
+        validate_common_params(self)
         for name in ("p_crossover", "p_mutation"):
             object.__setattr__(self, name, float(check_number(name, getattr(self, name),
                                                               minimum=0.0, maximum=1.0)))
 
     @classmethod
     def from_config(cls, config: dict[str, Any] | None) -> "ACOGAParams":
-        return _from_config(cls, config)
+        return params_from_config(cls, config)
 
 
 # --------------------------------------------------------------------------- operators (one path)

@@ -270,14 +270,14 @@ def sharded_call(key: Any, block_fn: Callable, batched: Any, shared: Any = (), *
     from jax.experimental import multihost_utils
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-    from ghho_jax.batch import _batch_size, _pad_rows, select_devices
+    from ghho_jax.batch import leading_size, pad_rows, select_devices
 
     try:
         from jax import shard_map
     except ImportError:  # older JAX
         from jax.experimental.shard_map import shard_map
 
-    size = _batch_size(batched)
+    size = leading_size(batched)
     devs = select_devices(devices)
     n_dev = len(devs)
     if device_batch is None:
@@ -287,7 +287,7 @@ def sharded_call(key: Any, block_fn: Callable, batched: Any, shared: Any = (), *
         per = -(-size // (width * n_dev)) * width
     groups = per // width
     padded = per * n_dev
-    host = _pad_rows(batched, padded)
+    host = pad_rows(batched, padded)
     shared = jax.tree.map(np.asarray, shared)
     mesh = Mesh(np.array(devs), ("batch",))
     row_sh, rep_sh = NamedSharding(mesh, P("batch")), NamedSharding(mesh, P())

@@ -223,6 +223,13 @@ def _corner_graph_cached(key: bytes, shape: tuple[int, int]):
     return _corner_graph(occ)
 
 
+def clear_caches() -> None:
+    """Empty the per-map visibility and tangent graph caches (the next query builds its graph
+    again)."""
+    _corner_graph_cached.cache_clear()
+    _tangent_graph_cached.cache_clear()
+
+
 def _corner_graph(occ: np.ndarray):
     """Convex corners and the visible, tangent-pruned corner-corner pairs (the query-free part)."""
     t0 = time.perf_counter()

@@ -60,6 +60,18 @@ def _grid_graph_cached(key: bytes, shape: tuple[int, int], clearance: float = 0.
     return _grid_graph(occ, clearance)
 
 
+def grid_graph(occupancy: np.ndarray, clearance: float = 0.0) -> csr_matrix:
+    """The 8-connected graph :func:`astar` searches on ``occupancy`` at ``clearance`` (cells), from
+    the per-map cache (built on first use)."""
+    occ = _check_occupancy(occupancy)
+    return _grid_graph_cached(occ.tobytes(), occ.shape, float(clearance))
+
+
+def clear_caches() -> None:
+    """Empty the per-map graph cache (the next query builds its graph again)."""
+    _grid_graph_cached.cache_clear()
+
+
 def _grid_graph(occ: np.ndarray, clearance: float = 0.0) -> csr_matrix:
     """Sparse (H*W, H*W) upper-triangular adjacency of the 8-connected, no-corner-cutting graph.
 
