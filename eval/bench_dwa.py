@@ -9,7 +9,8 @@ thread, so a single CPU device uses one core).
 
 Reports, after compilation (compile time printed apart): one robot, one control step at the
 paper's sample grid (3 x 11) and at 20 x 20; a vmapped batch of robots (robot-control-steps/s,
-improved and traditional); whole batched episodes (``run_episodes``: ``lax.scan`` over the steps);
+improved and traditional); whole batched episodes of the plain DWA driving to a goal
+(``ghho_jax.nav.runner.run_episodes`` with the controller's goal mode: ``lax.scan`` over the steps);
 the NumPy reference (same samples, same terms, same rays, float64) and the speed ratio, plus
 whether both pick the same (v, w). Timings on a shared CPU are noisy.
 """
@@ -23,7 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ghho_jax.dwa import batched_step, default_config, jitted_step, make_world, run_episodes
+from ghho_jax.dwa import batched_step, default_config, dwa_step, jitted_step, make_world
+from ghho_jax.dwa.controller import goal_mode, make_route, stack_routes
 from ghho_jax.geometry import sample_field, segment_free
 from ghho_jax.maps.gridmap import GridMap
 
@@ -174,10 +176,8 @@ def batch_inputs(world, goal, b, rng):
 
 def sharded_block(cfg):
     """The batch step as a ``sharded_call`` block: rows of :func:`batch_inputs`, the world shared."""
-    from ghho_jax.dwa.planner import _dwa_step
-
     def block(r, w):
-        return jax.vmap(lambda a, g_, t_, s_: _dwa_step(cfg, w, a, g_, t_, s_)[:2])(*r)
+        return jax.vmap(lambda a, g_, t_, s_: dwa_step(cfg, w, a, g_, t_, s_)[:2])(*r)
 
     return block
 
@@ -259,42 +259,36 @@ def main():
                   f"compile {comp:.2f} s; {med * 1e3:.1f} ms per batch step -> {b / med:,.0f} "
                   f"robot-control-steps/s (best {b / mn:,.0f})")
     if args.episodes:
-        # whole episodes (lax.scan over the steps, vmapped over robots): what the evaluation runs
+        # whole episodes of the plain DWA driving to a goal (the controller's goal mode, what the
+        # "dwa" navigation planner runs): ``nav.runner.run_episodes``, segments of ``lax.scan``
+        # over the steps, vmapped over robots; on one device, then sharded over all of them
+        from ghho_jax.nav.runner import run_episodes
+
         b, k = args.episodes, args.episode_steps
         starts = np.c_[rng.uniform(3, 8, (b, 2)), rng.uniform(-3, 3, b)]
-        goals = np.c_[rng.uniform(40, 47, (b, 2))]
+        goals = rng.uniform(40, 47, (b, 2))
+        routes = stack_routes([make_route(np.stack([s[:2], g])) for s, g in zip(starts, goals)])
+        n_dev = len(jax.devices())
         for variant in ("improved", "traditional"):
-            cfg = default_config(variant=variant)
-            t0 = time.perf_counter()
-            jax.block_until_ready(run_episodes(cfg, world, starts, goals, max_steps=k))
-            comp = time.perf_counter() - t0
-            ts = []
-            for _ in range(3):
-                t0 = time.perf_counter()
-                res, _ = run_episodes(cfg, world, starts, goals, max_steps=k)
-                jax.block_until_ready(res)
-                ts.append(time.perf_counter() - t0)
-            done = int(np.sum(res.steps))     # executed steps (episodes stop at the goal)
-            print(f"[episodes {b} robots x <= {k} steps, {variant}] first call {comp:.1f} s; "
-                  f"{min(ts):.2f} s -> {done / np.median(ts):,.0f} robot-control-steps/s "
-                  f"(best {done / min(ts):,.0f}; {done:,} executed steps); reached "
-                  f"{int(np.sum(res.reached))}/{b}")
-            if len(jax.devices()) > 1:
-                from ghho_jax.fusion import _run_dwa
+            cfg = goal_mode(default_config(variant=variant))
+            for devices in [1] + ([n_dev] if n_dev > 1 else []):
+                def episodes():
+                    return run_episodes(cfg, world, routes, starts, k, devices=devices)
 
-                sub, n_sub = np.zeros((b, 1, 2), np.float32), np.zeros(b, np.int32)
-                g32 = goals.astype(np.float32)
-                _run_dwa(cfg, world, starts, g32, sub, n_sub, k)          # compile
+                t0 = time.perf_counter()
+                episodes()
+                comp = time.perf_counter() - t0
                 ts = []
                 for _ in range(3):
                     t0 = time.perf_counter()
-                    o = _run_dwa(cfg, world, starts, g32, sub, n_sub, k)
+                    out = episodes()
                     ts.append(time.perf_counter() - t0)
-                done = int(o["steps"].sum())
-                print(f"[episodes {b} robots x <= {k} steps, {variant}, sharded over "
-                      f"{len(jax.devices())} devices (fusion._run_dwa, traces copied to the host)] "
-                      f"{done / np.median(ts):,.0f} robot-control-steps/s (best {done / min(ts):,.0f})")
-
+                done = int(np.sum(out["steps"]))     # executed steps (episodes stop at the goal)
+                where = f"sharded over {devices} devices" if devices > 1 else "one device"
+                print(f"[episodes {b} robots x <= {k} steps, {variant}, {where}] first call "
+                      f"{comp:.1f} s; {min(ts):.2f} s -> {done / np.median(ts):,.0f} "
+                      f"robot-control-steps/s (best {done / min(ts):,.0f}; {done:,} executed "
+                      f"steps); reached {int(np.sum(out['reached']))}/{b}")
 
 if __name__ == "__main__":
     main()

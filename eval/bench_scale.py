@@ -18,14 +18,16 @@ Two workloads, batch sizes 256, 1024, 4096, 16384, 65536 by default (powers of 4
 * ``plan``: the device batch of ``ghho-dwa plan --algo ghho`` on ``--map`` (default paper-40; the
   paper's 50 agents x 200 iterations): B seeds as one sharded batch (``common.run_batch``, the
   batch ``plan`` runs; the host-side per-run path checks of ``plan`` are not timed).
-* ``navigate``: the DWA episode batch of ``ghho-dwa navigate --planner ghho-dwa`` on the named
-  paper-50 scenario ``--scenario`` (default unknown-1), ``--max-steps`` steps per episode (default
-  300), B episodes as one sharded batch (the same inputs, shared world and jitted episode function
-  as ``fusion._run_dwa``). GHHO's global plans are computed once for ``--plans`` seeds (not timed)
-  and episode i follows plan ``i mod plans``.
+* ``navigate``: ``ghho_jax.nav.navigate.navigate`` (what ``ghho-dwa navigate --planner ghho-dwa``
+  runs) on the named paper-50 scenario ``--scenario`` (default unknown-1) for B seeds, sharded
+  over the devices (``devices``, for the GHHO plans and the episodes), ``--max-steps`` steps per
+  episode (default 300). The first call computes the B global plans (``navigate`` memoises them
+  per seed) and compiles; the timed calls run the episodes on them (``global_s`` and
+  ``episodes_s`` of the last call are stored too).
 
-Per (workload, devices, batch size): the compile time apart (``compile_s``: ahead-of-time
-``lower().compile()``), the first run, then up to ``--repeat`` timed runs. Every timed run ends in
+Per (workload, devices, batch size): the compile time apart (``plan``: ahead-of-time
+``lower().compile()``; ``navigate``: the first call's time beyond the best timed call), the first
+run, then up to ``--repeat`` timed runs. Every timed run ends in
 ``jax.block_until_ready`` on its outputs before the clock stops, and nothing is left in flight
 before the next clock starts (the outputs are copied to the host between runs, untimed). The run
 time includes placing the inputs on the devices. runs/s = B / best run time. The device kind
@@ -45,14 +47,10 @@ import argparse
 import json
 import pathlib
 import statistics
-import sys
 import time
 import traceback
 
-import numpy as np
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 FULL_BATCHES = [256, 1024, 4096, 16384, 65536]
 
@@ -105,52 +103,29 @@ def bench_plan(args, devices: int, batch: int, deadline: float) -> dict:
     return r
 
 
-_NAV_CACHE: dict = {}
-
-
-def _nav_inputs(args):
-    """Global plans (GHHO, ``--plans`` seeds) and the DWA inputs of one episode per plan."""
-    if "inputs" in _NAV_CACHE:
-        return _NAV_CACHE["inputs"]
-    from ghho_jax import fusion
+def bench_navigate(args, devices: int, batch: int, deadline: float) -> dict:
+    from ghho_jax.nav.navigate import navigate
     from ghho_jax.scenarios import get_scenario
 
-    t0 = time.perf_counter()
     sc = get_scenario(args.scenario)
-    config = fusion.dwa_config(sc, "ghho-dwa")
-    plans = fusion.global_plans(sc, "ghho", list(range(args.plans)),
-                                {"population": args.population, "iterations": args.iterations})
-    subgoal_list = fusion.subgoals_from_paths(sc.grid_map, [p.path if p.success else None for p in plans])
-    if not any(s is not None for s in subgoal_list):
-        raise RuntimeError("no global plan succeeded; raise --population/--iterations")
-    subgoal_list = [s for s in subgoal_list if s is not None]
-    starts = np.stack([fusion._start_pose(sc, s[0]) for s in subgoal_list])
-    goal = sc.grid_map.to_world(np.asarray(sc.goal, float) + 0.5).astype(np.float32)
-    subgoals, n_sub = fusion._pad_subgoals(subgoal_list)
-    _NAV_CACHE["inputs"] = (sc, config, fusion.world_for(sc), starts, goal, subgoals, n_sub)
-    _NAV_CACHE["setup_s"] = time.perf_counter() - t0
-    return _NAV_CACHE["inputs"]
+    gconf = {"population": args.population, "iterations": args.iterations, "devices": devices}
+    seeds = list(range(batch))
 
+    def call():
+        t0 = time.perf_counter()
+        res = navigate(sc, "ghho-dwa", seeds, max_steps=args.max_steps, global_config=gconf,
+                       traces=False, check_way=False, devices=devices)
+        # no compile time of its own: _timed_runs then takes the whole first call as its run
+        return res, 0.0, time.perf_counter() - t0
 
-def bench_navigate(args, devices: int, batch: int, deadline: float) -> dict:
-    from ghho_jax.dwa.episode import _episode_fn, _prepare
-    from ghho_jax.planners.common import sharded_call
-
-    sc, config, world, starts, goal, subgoals, n_sub = _nav_inputs(args)
-    idx = np.arange(batch) % len(starts)
-    cfg, wd, st, g, sg, n, ms, t0, sen = _prepare(config, world, starts[idx], np.tile(goal, (batch, 1)),
-                                                  subgoals[idx], n_sub[idx], args.max_steps, batch=True)
-    fn = _episode_fn(cfg, ms, True, "shared")  # shared world, as fusion._run_dwa for a named scenario
-    rows = {"start": st, "goal": g, "subgoals": sg, "n": n, "t0": t0, "sensed": sen}
-
-    def block(r, w):
-        return fn(w, r["start"], r["goal"], r["subgoals"], r["n"], r["t0"], r["sensed"])
-
-    r = _timed_runs(lambda: sharded_call(("dwa", cfg, ms, False), block, rows, wd, devices=devices),
-                    args.repeat, deadline)
-    (res, _tr) = r.pop("out")[0]
-    r.update(reached=int(np.sum(res.reached)), collision=int(np.sum(res.collision)),
-             global_plans_s=_NAV_CACHE.get("setup_s"))
+    r = _timed_runs(call, args.repeat, deadline)
+    res = r.pop("out")[0]
+    # the first call compiles and computes the global plans (navigate memoises them per seed);
+    # the later calls time the episodes, and "compile_s" is what the first call took beyond them
+    r["compile_s"] = max(r["first_call_s"] - min(r["times_s"]), 0.0)
+    r.update(reached=sum(e["reached"] for e in res.episodes),
+             collision=sum(e["collision"] for e in res.episodes),
+             global_s=res.timings.get("global_s"), episodes_s=res.timings.get("episodes_s"))
     return r
 
 
@@ -188,7 +163,6 @@ def main(argv=None) -> int:
     ap.add_argument("--population", type=int, default=None, help="GHHO population (default 50; quick 10)")
     ap.add_argument("--iterations", type=int, default=None, help="GHHO iterations (default 200; quick 10)")
     ap.add_argument("--max-steps", type=int, default=None, help="DWA steps per episode (default 300; quick 20)")
-    ap.add_argument("--plans", type=int, default=16, help="global plans the episodes cycle through")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per point (after the first run)")
     ap.add_argument("--max-seconds", type=float, default=480.0,
                     help="wall-time budget of the sweep (s); past it no larger batch is started (default 480)")
@@ -197,7 +171,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if not args.max_seconds > 0:
         ap.error("--max-seconds must be > 0")
-    for name in ("population", "iterations", "max_steps", "plans", "repeat"):
+    for name in ("population", "iterations", "max_steps", "repeat"):
         v = getattr(args, name)
         if v is not None and v < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1")
@@ -216,7 +190,6 @@ def main(argv=None) -> int:
     args.max_steps = args.max_steps or (20 if q else 300)
     if q:
         args.repeat = min(args.repeat, 2)
-        args.plans = min(args.plans, 4)
     args.plan_batches = sorted(args.plan_batches or ([4, 16] if q else FULL_BATCHES))
     args.nav_batches = sorted(args.nav_batches or ([4, 16] if q else FULL_BATCHES))
     workloads = [w.strip() for w in args.workloads.split(",") if w.strip()]
@@ -245,7 +218,7 @@ def main(argv=None) -> int:
     fns = {"plan": (bench_plan, args.plan_batches), "navigate": (bench_navigate, args.nav_batches)}
     print(f"device kind: {kind} ({dev0.platform}) x {n_visible} visible; budget {args.max_seconds:.0f} s")
     print(f"plan: GHHO {args.population}x{args.iterations} on {args.map}, batches {args.plan_batches}; "
-          f"navigate: ghho-dwa DWA episodes on {args.scenario}, max_steps {args.max_steps}, "
+          f"navigate: ghho-dwa episodes on {args.scenario}, max_steps {args.max_steps}, "
           f"batches {args.nav_batches}")
     print(f"{'workload':<9} {'devices':>7} {'batch':>7} {'compile_s':>10} {'first_s':>9} {'best_s':>9} "
           f"{'median_s':>9} {'runs/s':>11}", flush=True)
