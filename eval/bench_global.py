@@ -10,9 +10,10 @@ default) also times the whole command a user types, ``ghho-dwa plan --map M --al
 (``GHHO_JAX_COMPILE_CACHE=off``): import, problem build, compilation and the runs, for paper-40 and
 the MovingAI maps given by ``--cold-maps`` (start/goal from line ``--scen-line`` of the .scen).
 
-The mealpy comparison (optional; mealpy is not a dependency and is skipped with a message when it
-is absent) runs mealpy's ``OriginalHHO`` on the same fitness (``encoding.fitness`` in NumPy, same
-encoding, 50 hawks x 200 iterations) and compares its per-run time with ours. Timings on a shared
+The mealpy comparison (optional; mealpy is not a dependency, ``make bench-deps`` installs it, and
+it is skipped with a message when it is absent) runs mealpy's ``OriginalHHO`` on the same fitness
+(``encoding.fitness`` in NumPy, same encoding, 50 hawks x 200 iterations) and compares its per-run
+time with ours. Timings on a shared
 machine are noisy: the load average is recorded next to them.
 """
 from __future__ import annotations
@@ -28,10 +29,9 @@ import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ghho_jax.planners import common, encoding as enc, hho
 
-from ghho_jax.planners import common, encoding as enc, hho  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def bench_jax(algo, gm, start, goal, runs, params, repeat):
@@ -52,7 +52,8 @@ def bench_mealpy(gm, start, goal, params, runs):
     try:
         from mealpy import HHO, FloatVar
     except ImportError:
-        print("mealpy is not installed (it is not a dependency): no mealpy comparison")
+        print("mealpy is not installed (it is not a dependency; `make bench-deps` installs it): "
+              "no mealpy comparison")
         return None
     spec, prob_np, _ = enc.build(gm, start, goal, column_relative=params.column_relative)
 

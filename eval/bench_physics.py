@@ -21,15 +21,12 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from ghho_jax.maps import builtin_scenario  # noqa: E402
-from ghho_jax.sim import Obstacle, Scenario, arena_for, check_start  # noqa: E402
+from ghho_jax.maps import builtin_scenario
+from ghho_jax.sim import Obstacle, Scenario, arena_for, check_start
 
 
 def make_scenarios(batch: int, seed: int = 0) -> list[Scenario]:

@@ -22,7 +22,6 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 GHHO = {"chaotic_init": True, "segmented": True, "mutation": True}
 #: name -> (planner, config overrides)

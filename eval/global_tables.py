@@ -36,11 +36,10 @@ import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ghho_jax import planning
+from ghho_jax.cli import SHARDED_ALGOS
 
-from ghho_jax import planning  # noqa: E402
-from ghho_jax.cli import SHARDED_ALGOS  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: table rows: name -> (registered planner, config overrides)
 ROWS = {
