@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean bench
+.PHONY: demo test install clean bench bench-deps
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found; set PY=/path/to/python3.11" >&2; exit 2; }
@@ -22,6 +22,13 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python eval/bench_reference.py
+
+# the peers the benchmarks compare against (eval/bench_global.py: mealpy's HHO). mealpy pins
+# numpy<=1.26 and would downgrade numpy, so it goes in without its dependencies, then the ones
+# it needs besides numpy/scipy/matplotlib (mealpy 3.0.3 runs on numpy 2)
+bench-deps: $(STAMP)
+	$(BIN)/python -m pip install --no-deps mealpy==3.0.3
+	$(BIN)/python -m pip install pandas opfunu
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
