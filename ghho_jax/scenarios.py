@@ -287,7 +287,7 @@ def corridor_passable(scenario: Scenario, width: float) -> bool:
     planner that follows the known route's key points without replanning does not find (the
     paper's own caveat about its fusion). ``random_scenario(max_detour=f)`` bounds the length of
     the way round, not how far it strays, so such scenarios occur in the static suite too
-    (docs/benchmarks.md, session 6)."""
+    (docs/benchmarks.md)."""
     from scipy import ndimage
 
     from ghho_jax.geometry import inflate_occupancy

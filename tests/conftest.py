@@ -6,12 +6,12 @@ notebook kernels and the CLI subprocesses inherit it.
   (ignored by git, removed by ``make clean``); a clean clone -- CI -- starts with it empty.
   ``GHHO_JAX_TEST_COMPILE_CACHE=off`` runs without it.
 * XLA's CPU code generation at LLVM optimisation level 1 (``--xla_backend_optimization_level=1``
-  appended to ``XLA_FLAGS``; XLA's default is 3). The suite is mostly compilation: a GHHO program
-  spent 6.5 s in XLA compilation at the default level and 3.7 s at 1, and the whole suite took
-  922 s instead of 1100 s (docs/benchmarks.md, session 11). The level changes how XLA's kernels
+  appended to ``XLA_FLAGS``; XLA's default is 3). The suite is mostly compilation: measured, a
+  GHHO program spends 6.5 s in XLA compilation at the default level and 3.7 s at 1, and the whole
+  suite takes 922 s instead of 1100 s (docs/benchmarks.md). The level changes how XLA's kernels
   are compiled, not what they compute (the HLO passes, fusion included, are the same), but it may
-  change last bits: at level 0 ``repair_many`` and ``repair`` were no longer bit-identical, so 0
-  is not used. The one test about the last bits of the users' compilation (the batch-width
+  change last bits: at level 0 ``repair_many`` and ``repair`` are not bit-identical, so 0 is not
+  used. The one test about the last bits of the users' compilation (the batch-width
   independence in ``test_ghho.py``) runs in a subprocess without the flag
   (:func:`without_test_xla_opt`). ``GHHO_JAX_TEST_XLA_OPT=default`` keeps XLA's default level for
   the whole run, ``=N`` uses level N; an ``XLA_FLAGS`` that already sets the level is left alone.

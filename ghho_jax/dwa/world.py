@@ -36,8 +36,8 @@ the quad gather cut the traditional step from 12.2 to 8.5 ms). The values equal
 :func:`ghho_jax.geometry.sample_field`'s up to float32 rounding. Memory: 4x the padded field per world.
 A last all-zero row is the clearance outside the map (outside points index it: no mask pass).
 On the CPU the index arithmetic and the gather run as two separate passes
-(:func:`ghho_jax.fence.fenced`; session 4: with both fused, the gather loop ran the arithmetic
-scalar, and the gather fused into its consumers made those scalar too), and
+(:func:`ghho_jax.fence.fenced`: with both fused, the gather loop runs the arithmetic scalar, and
+the gather fused into its consumers makes those scalar too), and
 :func:`known_clearance_of` evaluates the query points inside the index pass, so the rollout
 points are never written out.
 """

@@ -49,7 +49,7 @@ HOST_FIELDS = ("shortcut", "encoding", "waypoints", "box", "column_relative", "c
 INFEASIBLE = ("discard", "penalty")
 
 
-#: Default ``device_batch`` on the CPU. Measured (session 8, 96 random paper-50 problems, GHHO
+#: Default ``device_batch`` on the CPU. Measured (96 random paper-50 problems, GHHO
 #: 20 x 40, 2-core CPU, warm): whole shard 23.5-25.7 s, width 1 27.1 s, 4 24.8 s, 8 28.5 s,
 #: 16 33.9 s, 32 41.8 s (wider groups pad each encoding-shape group further). At a fixed width a
 #: run's bits no longer depend on how many problems share its batch (at the whole-shard width 2
@@ -59,7 +59,7 @@ CPU_DEVICE_BATCH = 4
 #: Default ``device_batch`` of the DWA episode batches on the CPU (:func:`episode_device_batch`).
 #: Without a fixed width an episode's last bits, and so sometimes its end, depended on the batch:
 #: a 3,330-step paper-50 episode ended 4 steps apart alone and in a batch, and between episode
-#: runner widths of 128 and 1024 (docs/scaling.md, session 12). At 4, 8 and 16 it ended the same
+#: runner widths of 128 and 1024 (docs/scaling.md). At 4, 8 and 16 it ended the same
 #: in every batch tried, and all 1000 episodes of that suite gave the same steps at the three
 #: widths. Measured (2-core CPU): the 1000-episode suite 78.6 / 61.9 / 60.2 s at 4 / 8 / 16
 #: (58.2 s unfixed), that one episode alone 1.08 / 2.07 / 5.97 s (1.53 s unfixed): 8 is cheap at
