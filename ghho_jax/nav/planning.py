@@ -39,7 +39,7 @@ def plan_config(algo: str, cfg: ctl.ControllerConfig, grid_map: GridMap, margin:
 def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[Any]:
     from ghho_jax.planning import get_planner, get_planner_many
 
-    if algo in EACH:           # the programs the replans use too (one compile per encoding)
+    if _each_form(algo) is not None:   # the programs the replans use too (one per encoding)
         return _each(algo, [grid_map] * len(starts), list(starts), list(goals), list(seeds), config)
     many = get_planner_many(algo)
     if many is not None and len(starts) > 1:
@@ -52,18 +52,18 @@ def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[An
 
 
 _CACHE: dict[Any, Any] = {}
-EACH = ("ghho", "ghho+", "hho")     # planners with a batched form over different maps
+
+
+def _each_form(algo: str):
+    from ghho_jax.planning import get_planner_each
+
+    return get_planner_each(algo)
 
 
 def _each(algo: str, maps, starts, goals, seeds, config) -> list[Any]:
-    """``algo`` (one of :data:`EACH`) on problem i = (maps[i], starts[i], goals[i], seeds[i])."""
-    from ghho_jax.planners import common, ghho, hho
-
-    if algo == "hho":
-        return hho.plan_each_with("hho", common.make_params(hho.HHOParams, config), maps, starts,
-                                  goals, seeds)
-    return ghho.plan_each(maps, starts, goals, seeds=seeds, config=config,
-                          improved=algo == "ghho+")
+    """``algo``'s batched form over different maps on problem i = (maps[i], starts[i], goals[i],
+    seeds[i])."""
+    return _each_form(algo)(maps, starts, goals, seeds=seeds, config=dict(config))
 
 
 def plan_paths(scenarios: Sequence[Any], algo: str, seeds: Sequence[int],
@@ -195,7 +195,7 @@ class Replanner:
 
         config = plan_config(self.algo, self.cfg, todo[0][1], margin, self.extra)
         maps, starts, goals, seeds = ([t[k] for t in todo] for k in (1, 2, 3, 4))
-        if self.algo in EACH:
+        if _each_form(self.algo) is not None:
             try:
                 return _each(self.algo, maps, starts, goals, seeds, config)
             except InputError:

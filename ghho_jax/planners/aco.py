@@ -63,7 +63,7 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import GridIndex, polyline_free
 from ghho_jax.metrics import count_turns, path_length
 from ghho_jax.planners.common import params_devices, sharded_call
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult
 
 HEURISTIC_EPS = 1e-3
 TAU_FLOOR = 1e-30
@@ -94,14 +94,15 @@ class ACOParams:
     redraw: int = 3                # new walks of a failed ant per iteration
 
     def __post_init__(self) -> None:
-        _validate_common(self)
+        validate_common_params(self)
 
     @classmethod
     def from_config(cls, config: dict[str, Any] | None) -> "ACOParams":
-        return _from_config(cls, config)
+        return params_from_config(cls, config)
 
 
-def _validate_common(p: Any) -> None:
+def validate_common_params(p: Any) -> None:
+    """Check and normalise, in place, the options that ACO and ACO-GA parameters share."""
     set_ = lambda k, v: object.__setattr__(p, k, v)  # noqa: E731
     set_("ants", int(check_number("ants", p.ants, integer=True, minimum=1)))
     set_("iterations", int(check_number("iterations", p.iterations, integer=True, minimum=1)))
@@ -114,7 +115,7 @@ def _validate_common(p: Any) -> None:
     set_("redraw", int(check_number("redraw", p.redraw, integer=True, minimum=0)))
 
 
-def _from_config(cls: type, config: dict[str, Any] | None) -> Any:
+def params_from_config(cls: type, config: dict[str, Any] | None) -> Any:
     """``cls`` from ``config``; the sharding keys ``devices`` and ``device_batch`` (see
     :func:`ghho_jax.planners.common.sharded_call`) ride on the instance, outside its fields."""
     from ghho_jax.planners.common import with_devices
@@ -378,7 +379,6 @@ def solve(grid_map: Any, start: Any, goal: Any, *, seeds: list[int], params: Any
     return results
 
 
-@register("aco")
 def plan(grid_map: Any, start: Any, goal: Any, *, seeds: list[int],
          config: dict[str, Any] | None = None) -> list[PlanResult]:
     """ACO (Table 3: 50 ants, 200 iterations, alpha 2, beta 6, rho 0.1). ``config`` overrides

@@ -38,9 +38,9 @@ import dataclasses
 from typing import Any
 
 from ghho_jax.errors import check_number
-from ghho_jax.planners.aco import (ACOParams, Context, _from_config, _validate_common,
-                                   cells_length, path_feasible, solve)
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.planners.aco import (ACOParams, Context, cells_length, params_from_config,
+                                   path_feasible, solve, validate_common_params)
+from ghho_jax.result import PlanResult
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,14 +52,14 @@ class ACOGAParams(ACOParams):
     p_mutation: float = 0.05
 
     def __post_init__(self) -> None:
-        _validate_common(self)
+        validate_common_params(self)
         for name in ("p_crossover", "p_mutation"):
             object.__setattr__(self, name, float(check_number(name, getattr(self, name),
                                                               minimum=0.0, maximum=1.0)))
 
     @classmethod
     def from_config(cls, config: dict[str, Any] | None) -> "ACOGAParams":
-        return _from_config(cls, config)
+        return params_from_config(cls, config)
 
 
 # --------------------------------------------------------------------------- operators (one path)
@@ -183,7 +183,6 @@ def ga_step(key: Any, cells: Any, n: Any, length: Any, success: Any, ctx: Contex
     return cells, n, length, success
 
 
-@register("aco_ga")
 def plan(grid_map: Any, start: Any, goal: Any, *, seeds: list[int],
          config: dict[str, Any] | None = None) -> list[PlanResult]:
     """ACO_GA (Table 3: 50 ants, 200 generations, p_crossover 0.8, p_mutation 0.05, rho 0.1).

@@ -38,10 +38,9 @@ import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ghho_jax import metrics
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.planning import PlanResult, register
+from ghho_jax.result import PlanResult, plan_results
 
 SQRT2 = math.sqrt(2.0)
 
@@ -59,6 +58,18 @@ def _check_cells(occ: np.ndarray, start: Any, goal: Any) -> tuple[tuple[int, int
 def _grid_graph_cached(key: bytes, shape: tuple[int, int], clearance: float = 0.0) -> csr_matrix:
     occ = np.frombuffer(key, dtype=bool).reshape(shape)
     return _grid_graph(occ, clearance)
+
+
+def grid_graph(occupancy: np.ndarray, clearance: float = 0.0) -> csr_matrix:
+    """The 8-connected graph :func:`astar` searches on ``occupancy`` at ``clearance`` (cells), from
+    the per-map cache (built on first use)."""
+    occ = _check_occupancy(occupancy)
+    return _grid_graph_cached(occ.tobytes(), occ.shape, float(clearance))
+
+
+def clear_caches() -> None:
+    """Empty the per-map graph cache (the next query builds its graph again)."""
+    _grid_graph_cached.cache_clear()
 
 
 def _grid_graph(occ: np.ndarray, clearance: float = 0.0) -> csr_matrix:
@@ -138,7 +149,6 @@ def astar(occupancy: np.ndarray, start: tuple[int, int],
     return cells + 0.5, _octile_length(cells)
 
 
-@register("astar")
 def plan_astar(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
                config: dict | None = None) -> list[PlanResult]:
     """Registered planner ``astar``: deterministic, one identical result per seed (the path is
@@ -160,18 +170,3 @@ def plan_astar(grid_map: GridMap, start: Any, goal: Any, *, seeds: list[int],
     if path is None:
         reason = "unreachable" if clearance <= 0 else f"unreachable at clearance {clearance:g}"
     return plan_results("astar", seeds, path, length, elapsed, grid_map.resolution, reason)
-
-
-def plan_results(algo: str, seeds: list[int], path: np.ndarray | None, length: float, elapsed: float,
-             resolution: float, reason: str | None, extra: dict | None = None) -> list[PlanResult]:
-    """One identical :class:`PlanResult` per seed for a deterministic planner."""
-    ok = path is not None
-    pts = path if ok else np.zeros((0, 2))
-    turns = metrics.count_turns(pts) if ok else 0
-    out = []
-    for seed in seeds:
-        out.append(PlanResult(algo=algo, seed=int(seed), success=ok, path=pts.copy(),
-                              length=float(length * resolution) if ok else math.inf,
-                              turns=turns, time_s=elapsed, reason=reason,
-                              extra=dict(extra or {})))
-    return out
