@@ -115,9 +115,11 @@ def main(argv=None) -> int:
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--out", default="results/nav")
     args = ap.parse_args(argv)
+    from ghho_jax.compile_cache import enable
     from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
 
+    enable()            # compiled programs kept across runs, as the CLI does
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     payloads = []
