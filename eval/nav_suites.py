@@ -24,14 +24,6 @@ import time
 from ghho_jax.errors import InputError, exit_with_one_line_errors
 
 
-def _optimum(sc, radius: float) -> float | None:
-    from ghho_jax.reference.anyangle import anyangle
-
-    gm = sc.grid_map
-    _, length = anyangle(gm.occupancy, tuple(sc.start), tuple(sc.goal), radius=radius / gm.resolution)
-    return None if not (length < float("inf")) else length * gm.resolution
-
-
 def _write(path: pathlib.Path, payload: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(payload, default=float))
@@ -40,9 +32,9 @@ def _write(path: pathlib.Path, payload: dict) -> None:
 
 def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path,
               failed=()) -> dict:
-    from ghho_jax.nav.navigate import GLOBAL_ALGOS, navigate
-    from ghho_jax.nav.stats import summarise
-    from ghho_jax.versions import package_versions
+    """One (suite, planner) batch through :func:`ghho_jax.evaluate`, written as one JSON file."""
+    from ghho_jax import evaluate
+    from ghho_jax.nav.navigate import GLOBAL_ALGOS
 
     tag = f"{name}__{planner}__{args.profile}__{args.backend}".replace("/", "_")
     path = out / f"{tag}.json"
@@ -50,27 +42,14 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
         return json.loads(path.read_text())
     overrides = json.loads(args.set) if args.set else {}
     t0 = time.perf_counter()
-    res = navigate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
-                   overrides=overrides, global_algo=args.global_algo, traces=args.backend != "kinematic",
-                   devices=args.devices)
-    wall = time.perf_counter() - t0
-    cfg = res.config
-    opt_cache: dict[int, float | None] = {}
-    rows = []
-    for sc, row in zip(scenarios, res.episodes):
-        if id(sc) not in opt_cache:
-            opt_cache[id(sc)] = _optimum(sc, cfg.radius)
-        opt = opt_cache[id(sc)]
-        row = dict(row, optimum=opt)
-        row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
-                                    if row["reached"] and opt else None)
-        rows.append(row)
-    payload = {"name": name, "planner": planner, "profile": args.profile, "backend": args.backend,
-               "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
-               "overrides": overrides, "seeds": list(seeds), "episodes": rows,
-               "summary": summarise(rows), "scenarios_not_made": list(failed),
-               "wall_s": wall, "timings": res.timings, "note": res.note,
-               "command": " ".join(sys.argv), "versions": package_versions()}
+    ev = evaluate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
+                  overrides=overrides, global_algo=args.global_algo, traces=args.backend != "kinematic",
+                  devices=args.devices)
+    payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
+               "overrides": overrides, **ev.to_json(), "episodes": ev.to_json()["rows"],
+               "scenarios_not_made": list(failed), "wall_s": time.perf_counter() - t0,
+               "note": ev.result.note, "command": " ".join(sys.argv)}
+    payload.pop("rows")
     _write(path, payload)
     return payload
 

@@ -103,3 +103,26 @@ def test_bad_input_names_the_field():
             navigate(sc, args.pop("planner"), args.pop("seeds"), **args)
     with pytest.raises(InputError, match="planner"):
         controller_config("fast")
+
+
+def test_the_public_evaluate_api_rows_summary_and_json():
+    """``ghho_jax.evaluate``: one row per seed with the optimum and the time over it, the
+    summary of those rows, and a JSON form that round-trips."""
+    import json
+
+    import ghho_jax
+    from ghho_jax.nav.stats import summarise
+
+    sc = rooms([(1.65, 0.7)])
+    ev = ghho_jax.evaluate(sc, "ghho-dwa-replan", [0, 1], global_algo="anyangle")
+    assert len(ev.rows) == 2 and ev.seeds == [0, 1]
+    r = ev.rows[0]
+    assert r["reached"] and r["optimum"] == pytest.approx(4.4, abs=0.5)
+    v_max = ev.config["dwa"]["v_max"]
+    assert v_max == 1.5                                  # the default profile: Table 9
+    assert r["time_over_optimum"] == pytest.approx(r["time_s"] / (r["optimum"] / v_max), rel=1e-6)
+    assert ev.summary == summarise(ev.rows)
+    d = json.loads(json.dumps(ev.to_json()))
+    assert d["rows"][1]["seed"] == 1 and d["config"]["dwa"]["v_max"] == v_max
+    cols = ev.to_frame()
+    assert list(cols["seed"]) == [0, 1]

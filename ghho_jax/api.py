@@ -1,0 +1,101 @@
+"""The public batched-evaluation API: ``evaluate(scenarios, planner, seeds, ...)`` runs a batch of
+navigation episodes and returns an :class:`Evaluation` (per-episode rows, the summary with 95 %
+intervals, the config, seeds and versions; ``to_json`` / ``to_frame``). The CLI, the notebooks and
+``eval/nav_suites.py`` call it."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any, Sequence
+
+from ghho_jax.nav.navigate import NavResult, navigate
+from ghho_jax.nav.stats import summarise
+
+
+def optimum_length(scenario: Any, radius: float) -> float | None:
+    """The any-angle optimum's length (m) on the scenario's known map, keeping ``radius`` (m)
+    from the obstacles; None when there is no such path."""
+    from ghho_jax.reference.anyangle import anyangle
+
+    gm = scenario.grid_map
+    _, length = anyangle(gm.occupancy, tuple(scenario.start), tuple(scenario.goal),
+                         radius=radius / gm.resolution)
+    return None if not (length < float("inf")) else length * gm.resolution
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """One evaluated batch. ``rows``: one dict per episode (:mod:`ghho_jax.nav.navigate` lists
+    the fields) plus ``optimum`` (m) and ``time_over_optimum`` (time to goal over the optimum's
+    length / v_max, reached episodes only); ``summary``: :func:`ghho_jax.nav.stats.summarise`."""
+
+    planner: str
+    profile: str
+    backend: str
+    seeds: list[int]
+    rows: list[dict[str, Any]]
+    summary: dict[str, Any]
+    config: dict[str, Any]
+    versions: dict[str, str]
+    wall_s: float
+    timings: dict[str, float]
+    result: NavResult = dataclasses.field(repr=False)
+
+    def to_json(self) -> dict[str, Any]:
+        """Everything but the raw result, JSON-ready."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "result"}
+        return json.loads(json.dumps(d, default=_plain))
+
+    def to_frame(self):
+        """The rows as a pandas DataFrame when pandas is installed, else a dict of columns."""
+        cols = sorted({k for r in self.rows for k in r})
+        try:
+            import pandas as pd
+        except ImportError:
+            return {k: [r.get(k) for r in self.rows] for k in cols}
+        return pd.DataFrame(self.rows, columns=cols)
+
+
+def _plain(v: Any) -> Any:
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if dataclasses.is_dataclass(v):
+        return dataclasses.asdict(v)
+    return str(v)
+
+
+def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str = "paper",
+             backend: str = "kinematic", overrides: dict[str, Any] | None = None,
+             global_algo: str | None = None, global_config: dict[str, Any] | None = None,
+             max_steps: int | None = None, traces: bool = False, devices: int | None = None,
+             optimum: bool = True) -> Evaluation:
+    """Run ``planner`` on ``scenarios`` (one, or one per seed) for ``seeds`` and summarise
+    (:func:`ghho_jax.nav.navigate.navigate` takes the same arguments). ``optimum``: also compute
+    each scenario's any-angle optimum and the time over it."""
+    from ghho_jax.versions import package_versions
+
+    res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
+                   overrides=overrides, global_algo=global_algo, global_config=global_config,
+                   max_steps=max_steps, traces=traces, devices=devices)
+    cfg = res.config
+    cache: dict[int, float | None] = {}
+    rows = []
+    for sc, row in zip(res.scenarios, res.episodes):
+        row = dict(row)
+        if optimum:
+            if id(sc) not in cache:
+                cache[id(sc)] = optimum_length(sc, cfg.radius)
+            opt = cache[id(sc)]
+            row["optimum"] = opt
+            row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
+                                        if row["reached"] and opt else None)
+        rows.append(row)
+    return Evaluation(planner=planner, profile=profile, backend=backend, seeds=list(res.seeds),
+                      rows=rows, summary=summarise(rows),
+                      config=json.loads(json.dumps(dataclasses.asdict(cfg), default=_plain)),
+                      versions=package_versions(), wall_s=res.wall_s, timings=dict(res.timings),
+                      result=res)
