@@ -13,6 +13,9 @@ import numpy as np
 
 from ghho_jax.errors import InputError, check_number
 from ghho_jax.scenarios import DEFAULT_PROFILE
+from ghho_jax.registry import PLANNERS
+
+PLANNER_NAMES = sorted(PLANNERS)
 
 EXAMPLES_PLAN = """examples:
   ghho-dwa plan --map paper-20 --algo anyangle
@@ -312,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"),
                    help="start cell (x = column, y = row); defaults to the built-in scenario's")
     p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="goal cell")
-    p.add_argument("--algo", required=True, help="planner name: astar, anyangle, hho, ghho, aco, aco_ga, ssa")
+    p.add_argument("--algo", required=True, help="planner name (ghho_jax.registry): " + ", ".join(PLANNER_NAMES))
     p.add_argument("--seed", type=int, default=0, help="first seed (runs use seed, seed+1, ...)")
     p.add_argument("--runs", type=int, default=1, help="number of seeded runs, executed as one batch")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="planner config override (repeatable)")

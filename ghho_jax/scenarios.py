@@ -14,8 +14,7 @@ Named scenarios
   obstacles", Fig. 17c); 4: three unknown boxes and three moving discs.
   Each disc is timed (its ``phase``) to be on the route when a robot moving at ``nominal_speed``
   along it would arrive there, so the encounter really happens.
-* ``lab``: Sec. 4.4, the indoor room with six boxes (all known: the robot scanned the room), with
-  the ``qbot2e`` robot profile.
+* ``lab``: Sec. 4.4, the indoor room with six boxes (all known: the robot scanned the room).
 
 ``random_scenario(grid_map, seed, ...)`` draws start and goal, ``n_unknown`` boxes on or near the
 known shortest path (each on cells that are free, so boxes never overlap the map or each other) and

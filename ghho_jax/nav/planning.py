@@ -4,9 +4,10 @@ Every plan keeps ``radius + plan_margin`` from the known obstacles (planner opti
 ``clearance``, in cells); where the map leaves no such way (a one-cell door for a wide robot) it
 is planned again with the radius plus 0.02 m. A replan (``ghho-dwa-replan``) plans from the
 robot's position on what it knows: the known map plus the unknown boxes it has sensed (never the
-moving discs). When the planner finds nothing, an exact planner on the same map (``anyangle``,
-radius = robot radius) decides whether a way exists at all: if not, the episode ends with "no
-way left"; if one does, the episode keeps its route (the planner failed, not the world).
+moving discs). Before planning, an exact planner on that map (``anyangle``, radius = robot
+radius) decides whether a way exists at all: if not, the episode ends with "no way left". When a
+way exists but the planner finds none, the episode keeps its route (the planner failed, not the
+world). The requests of one pause are planned as one batch (``Replanner.many``).
 """
 from __future__ import annotations
 

@@ -21,25 +21,26 @@ is :mod:`ghho_jax.planners.hho`; the improvement-specific operators are in
    (``"first"``).
 3. Hard-constraint mutation (Sec. 2.2.3, Remark 3): every generated position (the initial
    population, the besiege/exploration result, Y and Z of the dives) is mutated before its
-   fitness is computed (:func:`ghho_jax.planners.hho.mutate`). Column encoding (the paper's):
-   :func:`ghho_jax.planners.encoding.chain_repair`, one left-to-right ``lax.scan`` over the
-   columns that re-draws exactly the units that failed (incoming segment collides, or a dead end
-   from which no free column path reaches the goal) to the valid row nearest to the gene
-   (``mutation_pick="nearest"``; ``"random"``: a uniformly random valid row). O(U) table lookups
-   per hawk, and every mutated hawk is collision-free whenever a column path exists. Other
-   encodings: :func:`ghho_jax.planners.encoding.repair` re-draws colliding units with
-   ``mutation_tries`` (8) vectorised attempts each and keeps the first feasible one (computed
-   for the units that need it only, by :func:`ghho_jax.planners.encoding.repair_many`).
+   fitness is computed. Column encoding (the paper's):
+   :func:`ghho_jax.planners.encoding.mutate_rows` re-draws only the failed dimensions (a
+   colliding segment), uniformly among the rows of their column that make both segments free
+   (else those free from the left neighbour, else the free cells), even and odd dimensions in
+   turn, up to 4 pairs of passes (16 for the initial population); a move it cannot make
+   feasible is discarded. Other encodings: :func:`ghho_jax.planners.encoding.repair_many`.
+
+Genes are row offsets from the straight start-goal line (``column_relative=True``, the default
+of every population planner; the paper does not say what a gene is measured from).
 
 Planners defined here (named in :mod:`ghho_jax.registry`)
 ----------------------------------------------------------
-* ``"ghho"``: the paper's GHHO, faithful defaults (the three improvements on, Table 3 values).
-* ``"ghho+"``: a named improved preset beyond the paper, **not** the paper's algorithm:
-  ``column_relative=True`` (genes are row offsets from the start-goal line, so HHO's pull to the
-  search-space origin pulls towards the straight line instead of row 0) and ``refine=True``
-  (:func:`ghho_jax.planners.encoding.refine`: an any-angle refinement of the best path's
-  vertices to obstacle corners, host-side; the raw GHHO path is kept in ``extra["raw"]`` and the
-  refinement time is added to ``time_s``). Any ``config`` key overrides the preset.
+* ``"ghho"``: the paper's GHHO, faithful defaults (the three improvements on, Table 3 values), fed
+  no exact planner.
+* ``"ghho+"``: a named preset beyond the paper, **not** the paper's algorithm: GHHO, then an
+  exact any-angle refinement (``refine``, :func:`ghho_jax.planners.encoding.refine`) of its 8
+  best distinct final hawks and of the A* route (``refine_astar``), and the exact any-angle
+  search through the corners within ``refine_band`` (3) cells of them; host-side, the raw GHHO
+  path is kept in ``extra["raw"]`` and the refinement time is added to ``time_s``. Any
+  ``config`` key overrides the preset.
 """
 from __future__ import annotations
 
