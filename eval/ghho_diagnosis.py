@@ -39,6 +39,8 @@ VARIANTS = {
     "ghho-rounds-16": ("ghho", {"mutation_rounds": 16}),
     "ghho-chaos-per-hawk": ("ghho", {"chaos_seq": "hawk"}),
     "ghho-relative": ("ghho", {"column_relative": True}),
+    "ghho-rows": ("ghho", {"column_relative": False}),
+    "hho-rows": ("hho", {"column_relative": False}),
     "ghho-levy-1": ("ghho", {"levy_scale": 1.0}),
     "hho": ("hho", {}),
     "hho-relative": ("hho", {"column_relative": True}),
