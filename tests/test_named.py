@@ -1,6 +1,6 @@
 """The named scenarios (Sec. 4.3-4.4), 20 global-planner seeds each, with the default robot
 (the paper's Table 9 profile): the practical mode ``ghho-dwa-replan`` arrives without an
-at-fault collision. One batch of 160 episodes (the plans and the episodes batched)."""
+at-fault collision. One batch per map (the plans and the episodes batched)."""
 from __future__ import annotations
 
 import collections
@@ -15,12 +15,13 @@ SEEDS = list(range(7000, 7020))        # not seeds any mechanism was tuned on
 
 @pytest.fixture(scope="module")
 def named_run():
-    names = scenario_names()
-    scs = [get_scenario(n) for n in names for _ in SEEDS]
-    res = navigate(scs, "ghho-dwa-replan", SEEDS * len(names), traces=False)
     by = collections.defaultdict(list)
-    for sc, e in zip(scs, res.episodes):
-        by[sc.name].append(e)
+    paper50 = [n for n in scenario_names() if n != "lab"]
+    for names in (paper50, ["lab"]):           # one batch per map
+        scs = [get_scenario(n) for n in names for _ in SEEDS]
+        res = navigate(scs, "ghho-dwa-replan", SEEDS * len(names), traces=False)
+        for sc, e in zip(scs, res.episodes):
+            by[sc.name].append(e)
     return by
 
 
