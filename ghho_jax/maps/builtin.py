@@ -1,4 +1,5 @@
-"""Built-in maps, loadable by name: ``paper-20``, ``paper-40``, ``paper-50`` and ``lab``.
+"""Built-in maps, loadable by name: ``paper-20``, ``paper-40``, ``paper-50`` and ``lab``; and the
+bundled MovingAI benchmark maps, loadable as ``movingai:NAME`` (:func:`movingai_names`).
 
 The paper's maps are not published. These are reconstructions in the spirit of its Figs. 9 and 11
 (environment models 1 and 2) and Figs. 13-18 (the 50 x 50 dynamic scenes), plus the indoor
@@ -38,6 +39,16 @@ Choices (the paper is silent on exact layouts)
   solvable after inflating by the robot radius. Start (8, 8) and goal (111, 71) are cells near the
   opposite corners (world centres (0.425, 0.425) m and (5.575, 3.575) m). Rows are y upwards,
   like a ROS map.
+
+Bundled MovingAI maps
+---------------------
+Four maps of the MovingAI grid benchmarks (https://movingai.com/benchmarks/grids.html) with their
+``.scen`` files ship in ``ghho_jax/maps/data/movingai/`` (copies of ``tests/data/``):
+``movingai:maze-32-32-4``, ``movingai:random-32-32-10``, ``movingai:room-32-32-4`` and
+``movingai:warehouse-10-20-10-2-1``. :func:`movingai_map` reads one exactly as
+:func:`ghho_jax.maps.read_movingai_map` reads its file (same occupancy, name = the bare name),
+:func:`movingai_scen` its scenario lines. They have no start/goal of their own (pick a ``.scen``
+line), so they are not among :func:`builtin_names`.
 """
 from __future__ import annotations
 
@@ -46,7 +57,7 @@ from importlib import resources
 
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.maps.io import parse_movingai_map
+from ghho_jax.maps.io import ScenEntry, parse_movingai_map, parse_scen
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,3 +115,42 @@ def builtin_scenario(name: str) -> BuiltinScenario:
 
 def builtin_map(name: str) -> GridMap:
     return builtin_scenario(name).grid_map
+
+
+#: prefix of the bundled MovingAI map names (``movingai:room-32-32-4``)
+MOVINGAI_PREFIX = "movingai:"
+
+
+def _movingai_dir():
+    return resources.files("ghho_jax.maps").joinpath("data", "movingai")
+
+
+def movingai_names() -> list[str]:
+    """The bundled MovingAI maps' names (``movingai:NAME``), sorted."""
+    return sorted(MOVINGAI_PREFIX + f.name[: -len(".map")] for f in _movingai_dir().iterdir()
+                  if f.name.endswith(".map"))
+
+
+def is_movingai(name: object) -> bool:
+    """Whether ``name`` is spelt like a bundled MovingAI map (``movingai:...``)."""
+    return isinstance(name, str) and name.startswith(MOVINGAI_PREFIX)
+
+
+def _movingai_text(name: str, suffix: str) -> tuple[str, str]:
+    """(bare name, text of its ``suffix`` file); unknown name -> InputError(``map``)."""
+    if name not in movingai_names():
+        raise InputError("map", name, f"unknown bundled MovingAI map (known: {', '.join(movingai_names())})")
+    bare = name[len(MOVINGAI_PREFIX):]
+    return bare, _movingai_dir().joinpath(bare + suffix).read_text("ascii")
+
+
+def movingai_map(name: str, *, resolution: float = 1.0) -> GridMap:
+    """The bundled MovingAI map ``name`` (``movingai:NAME``), ``resolution`` metres per cell."""
+    bare, text = _movingai_text(name, ".map")
+    return GridMap(parse_movingai_map(text, source=name), resolution=resolution, name=bare)
+
+
+def movingai_scen(name: str) -> list[ScenEntry]:
+    """The scenario lines of the bundled MovingAI map ``name`` (its ``.scen`` file)."""
+    _, text = _movingai_text(name, ".scen")
+    return parse_scen(text, source=name)
