@@ -13,14 +13,14 @@ import numpy as np
 
 from ghho_jax.errors import InputError, check_number
 from ghho_jax.scenarios import DEFAULT_PROFILE
-from ghho_jax.registry import PLANNERS
+from ghho_jax.registry import PLANNERS, SHARDED_ALGOS
 
 PLANNER_NAMES = sorted(PLANNERS)
 
 EXAMPLES_PLAN = """examples:
   ghho-dwa plan --map paper-20 --algo anyangle
   ghho-dwa plan --map paper-40 --algo astar --json
-  ghho-dwa plan --map tests/data/room-32-32-4.map --start 21 14 --goal 9 0 --algo anyangle --json
+  ghho-dwa plan --map movingai:room-32-32-4 --start 21 14 --goal 9 0 --algo anyangle --json
   ghho-dwa plan --map paper-20 --algo ghho --runs 30 --seed 0 --set iterations=100
 """
 
@@ -80,9 +80,6 @@ def to_cell_coords(path: np.ndarray) -> list[list[float]]:
     """Grid coordinates -> cell coordinates (integer = cell centre), rounded for printing."""
     arr = np.asarray(path, dtype=float).reshape(-1, 2) - 0.5
     return [[round(float(x), 6), round(float(y), 6)] for x, y in arr]
-
-
-SHARDED_ALGOS = ("hho", "ghho", "ghho+", "ssa", "aco", "aco_ga")  # batched over devices (planners.common)
 
 
 def _check_devices(devices: int | None) -> int | None:
@@ -242,27 +239,28 @@ def cmd_navigate(args: argparse.Namespace) -> int:
     return 0
 
 
-#: ``ghho-dwa eval WHAT``: the script in ``eval/`` and its arguments (full, quick)
-EVAL_SCRIPTS = {
-    "global": ("global_tables.py", [], ["--quick"]),
-    "navigation": ("nav_suites.py",
-                   ["random", "--maps", "paper-50", "tests/data/random-32-32-10.map",
-                    "tests/data/warehouse-10-20-10-2-1.map", "tests/data/room-32-32-4.map",
-                    "tests/data/maze-32-32-4.map", "--n", "1000", "--profile", "qbot2e"],
+#: ``ghho-dwa eval WHAT``: the suite module of :mod:`ghho_jax.suites` (``main(argv) -> int``) and
+#: its arguments (full, quick); the maps are built-in or bundled, so it runs wherever the package
+#: is installed
+EVAL_SUITES = {
+    "global": ("ghho_jax.suites.global_tables", [], ["--quick"]),
+    "navigation": ("ghho_jax.suites.nav_suites",
+                   ["random", "--maps", "paper-50", "movingai:random-32-32-10",
+                    "movingai:warehouse-10-20-10-2-1", "movingai:room-32-32-4",
+                    "movingai:maze-32-32-4", "--n", "1000", "--profile", "qbot2e"],
                    ["random", "--maps", "paper-50", "--n", "4", "--profile", "qbot2e",
                     "--planners", "ghho-dwa-replan"]),
-    "physics": ("nav_suites.py", ["named", "--seeds", "20", "--backend", "native"],
+    "physics": ("ghho_jax.suites.nav_suites", ["named", "--seeds", "20", "--backend", "native"],
                 ["named", "--seeds", "1", "--scenarios", "unknown-1", "--backend", "native",
                  "--planners", "ghho-dwa-replan"]),
 }
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    """Run the evaluation scripts in ``eval/`` (they write JSON, CSV, markdown and PNG under
-    ``results/``). ``--devices N`` is checked here and passed on as the scripts' own
-    ``--devices N``."""
-    import runpy
-    from pathlib import Path
+    """Run the evaluation suites of :mod:`ghho_jax.suites` (they write JSON, CSV, markdown and
+    PNG under ``results/`` of the current directory). ``--devices N`` is checked here and passed
+    on as the suites' own ``--devices N``."""
+    import importlib
 
     from tqdm.auto import tqdm
 
@@ -272,26 +270,19 @@ def cmd_eval(args: argparse.Namespace) -> int:
             devices = _check_devices(args.devices)
         except InputError as err:
             raise InputError("--devices", args.devices, err.why) from None
-    root = Path(__file__).resolve().parents[1] / "eval"
-    names = list(EVAL_SCRIPTS) if args.what == "all" else [args.what]
-    for name in names:  # every script checked before the first (long) one starts
-        script = root / EVAL_SCRIPTS[name][0]
-        if not script.exists():
-            raise InputError("eval", name, f"script {script} not found (eval/ ships with the source tree)")
+    names = list(EVAL_SUITES) if args.what == "all" else [args.what]
+    # every suite imported before the first (long) one starts
+    mains = {name: importlib.import_module(EVAL_SUITES[name][0]).main for name in names}
     for name in tqdm(names, desc="eval", unit="table set", disable=len(names) == 1):
-        script_name, full, quick = EVAL_SCRIPTS[name]
-        script = root / script_name
-        argv = ([str(script)] + (quick if args.quick else full)
+        module, full, quick = EVAL_SUITES[name]
+        argv = ((quick if args.quick else full)
                 + (["--devices", str(devices)] if devices is not None else []))
-        old_argv = sys.argv
         try:
-            sys.argv = argv
-            runpy.run_path(str(script), run_name="__main__")
-        except SystemExit as exc:
-            if exc.code not in (0, None):
-                raise InputError("eval", name, f"script exited with {exc.code}") from None
-        finally:
-            sys.argv = old_argv
+            code = mains[name](argv)
+        except SystemExit as exc:          # the suite's argparse: its message is on stderr
+            code = exc.code
+        if code not in (0, None):
+            raise InputError("eval", name, f"suite {module} exited with {code}")
     return 0
 
 
@@ -310,8 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan a global path", epilog=EXAMPLES_PLAN,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--map", required=True, help="built-in map name (see `ghho-dwa maps`) or a map file "
-                   "(.map, .yaml, .png, .pgm, .npy, .txt)")
+    p.add_argument("--map", required=True, help="built-in map name (see `ghho-dwa maps`), bundled "
+                   "MovingAI map (movingai:NAME) or a map file (.map, .yaml, .png, .pgm, .npy, .txt)")
     p.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"),
                    help="start cell (x = column, y = row); defaults to the built-in scenario's")
     p.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"), help="goal cell")
@@ -329,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", required=True, help="unknown-0, unknown-1, unknown-many, dynamic-1..4, lab, "
                    "or random (with --map)")
     p.add_argument("--planner", required=True, help="hho, ghho, dwa, ghho-dwa, ghho-dwa-replan")
-    p.add_argument("--map", help="map for --scenario random: built-in name or file")
+    p.add_argument("--map", help="map for --scenario random: built-in name, movingai:NAME or file")
     p.add_argument("--unknown", type=int, default=3, help="unknown static obstacles (random scenarios)")
     p.add_argument("--moving", type=int, default=2, help="moving obstacles (random scenarios)")
     p.add_argument("--profile", choices=["paper", "qbot2e"], default=DEFAULT_PROFILE,

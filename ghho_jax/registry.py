@@ -42,6 +42,10 @@ EACH: dict[str, str] = {
     "hho": "ghho_jax.planners.hho:plan_each",
 }
 
+#: Planners whose seed batch can be sharded over JAX devices (config ``devices``, see
+#: :mod:`ghho_jax.planners.common`); the others run on the host.
+SHARDED_ALGOS: tuple[str, ...] = ("hho", "ghho", "ghho+", "ssa", "aco", "aco_ga")
+
 #: Planners whose module may fail to import (JAX missing): skipped rather than raised.
 OPTIONAL_PREFIX = "ghho_jax.planners."
 

@@ -1,11 +1,10 @@
 """Scale-out through one entry point: planners and DWA episodes (plain and replanning) sharded over 4
 forced host devices give exactly the single-device results (``ghho_jax.planners.common.sharded_call``);
-``ghho-dwa eval --devices N`` reaches the evaluation scripts and their planner calls."""
+``ghho-dwa eval --devices N`` reaches the evaluation suites and their planner calls."""
 from __future__ import annotations
 
 import json
 import os
-import sys
 import textwrap
 from pathlib import Path
 
@@ -13,8 +12,6 @@ import numpy as np
 import pytest
 
 from conftest import run_json_script
-
-ROOT = Path(__file__).resolve().parents[1]
 
 PRELUDE = textwrap.dedent("""
     import os, sys, json
@@ -116,9 +113,10 @@ def test_bad_devices():
 
 # --------------------------------------------------------------------------- ghho-dwa eval --devices
 def _load_script(name: str) -> dict:
-    import runpy
+    """The namespace of the suite module ``ghho_jax.suites.NAME`` (``name`` with ``.py``)."""
+    import importlib
 
-    return runpy.run_path(str(ROOT / "eval" / name))   # not as __main__: only its functions
+    return vars(importlib.import_module(f"ghho_jax.suites.{Path(name).stem}"))
 
 
 def _one_line_error(code, err, *needles):
@@ -130,22 +128,23 @@ def _one_line_error(code, err, *needles):
 
 
 def test_eval_devices_flag_reaches_the_scripts(capsys, monkeypatch):
-    import runpy
-
     from ghho_jax.cli import main
+    from ghho_jax.suites import global_tables, nav_suites
 
     with pytest.raises(SystemExit) as exc:
         main(["eval", "global", "--devices", "1", "--help"])
     assert exc.value.code == 0 and "--devices N" in capsys.readouterr().out
     seen = []
-    monkeypatch.setattr(runpy, "run_path", lambda path, run_name=None: seen.append(list(sys.argv)))
+    for mod in (global_tables, nav_suites):
+        monkeypatch.setattr(mod, "main", lambda argv, mod=mod: seen.append([mod.__name__, *argv]))
     for what in ("global", "navigation", "physics"):
         assert main(["eval", what, "--quick", "--devices", "1"]) == 0
-    assert [Path(a[0]).name for a in seen] == ["global_tables.py", "nav_suites.py", "nav_suites.py"]
+    assert [a[0] for a in seen] == ["ghho_jax.suites.global_tables", "ghho_jax.suites.nav_suites",
+                                    "ghho_jax.suites.nav_suites"]
     assert all(a[-2:] == ["--devices", "1"] for a in seen)
     assert "--quick" in seen[0] and seen[1][1] == "random" and seen[2][1] == "named"
     seen.clear()
-    assert main(["eval", "global"]) == 0 and seen[0][1:] == []      # no flag: the scripts' default
+    assert main(["eval", "global"]) == 0 and seen[0][1:] == []      # no flag: the suites' default
 
 
 def test_eval_bad_devices_is_one_line_error(capsys):

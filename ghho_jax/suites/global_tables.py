@@ -1,10 +1,14 @@
 """Tables 4-7 of the paper (global planners) on paper-20, paper-40 and paper-50, with the exact
-optima, the paper-40 corridor analysis, rank-sum tests, and GHHO / ghho+ on the MovingAI maps of
-tests/data. One command writes everything:
+optima, the paper-40 corridor analysis, rank-sum tests, and GHHO / ghho+ on the bundled MovingAI
+maps (``movingai:*``, the maps of tests/data). One command writes everything:
 
-    .venv/bin/python eval/global_tables.py                 # 30 runs, Table 3 settings -> docs/results
-    .venv/bin/python eval/global_tables.py --quick         # smoke test (few runs, small budget)
-    .venv/bin/python eval/global_tables.py --devices 4     # seeds sharded over 4 JAX devices
+    ghho-dwa eval global                                   # 30 runs, Table 3 settings -> results/global
+    ghho-dwa eval global --quick                           # smoke test (few runs, small budget)
+    python -m ghho_jax.suites.global_tables --devices 4    # seeds sharded over 4 JAX devices
+
+and, from the repository root, the repository's files (``eval/global_tables.py`` runs this module):
+
+    .venv/bin/python eval/global_tables.py --out docs/results --readme   # docs/results + README.md
 
 Rows: the paper's planners with their Table 3 defaults (``aco``, ``aco_ga``, ``hho``, ``ssa``,
 ``ghho`` = the faithful GHHO), ``ghho-rows`` (GHHO with genes measured from row 0, the other
@@ -21,7 +25,9 @@ batch's compilation, 0 when cached). Timings are wall-clock on a shared machine:
 
 Writes ``global_tables.md`` (all tables), ``global_tables_4_7.csv``, ``global_readme_table.md``
 (the README's table, also inserted into README.md between its markers with ``--readme``) and
-``global_run.json`` (arguments, seeds, per-run lengths, timings, versions) under ``--out``.
+``global_run.json`` (arguments, seeds, per-run lengths, timings, versions) under ``--out``
+(default ``results/global`` in the current directory). ``--readme`` edits ``./README.md``: run it
+from the repository root.
 """
 from __future__ import annotations
 
@@ -37,9 +43,11 @@ import time
 import numpy as np
 
 from ghho_jax import planning
-from ghho_jax.cli import SHARDED_ALGOS
+from ghho_jax.errors import InputError, exit_with_one_line_errors
+from ghho_jax.registry import SHARDED_ALGOS
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: the README that ``--readme`` edits (the current directory's: the repository root)
+README = pathlib.Path("README.md")
 
 #: table rows: name -> (registered planner, config overrides)
 ROWS = {
@@ -183,14 +191,15 @@ def ranksum(by_planner, a, others):
 
 
 def movingai(table, args, base_cfg, seeds):
-    """GHHO (faithful) and ``ghho+`` on ``--scen-lines`` lines of each tests/data map."""
-    from ghho_jax.maps import load_map, read_scen
+    """GHHO (faithful) and ``ghho+`` on ``--scen-lines`` lines of each bundled MovingAI map."""
+    from ghho_jax.maps import MOVINGAI_PREFIX, load_map, movingai_names, movingai_scen
     from ghho_jax.reference import anyangle, column_optimum
 
     rows = []
-    for mp in sorted((ROOT / "tests" / "data").glob("*.map")):
-        gm = load_map(mp)
-        entries = read_scen(mp.with_suffix(".scen"))
+    for map_name in movingai_names():
+        bare = map_name[len(MOVINGAI_PREFIX):]
+        gm = load_map(map_name)
+        entries = movingai_scen(map_name)
         pick = np.linspace(0, len(entries) - 1, args.scen_lines).round().astype(int)
         stats = {"ghho": [], "ghho+": []}
         n_col = 0
@@ -211,7 +220,7 @@ def movingai(table, args, base_cfg, seeds):
             ok = [s for s in st if s["ok"]]
             g_any = np.array([s["len"] / s["any"] - 1 for s in ok]) * 100
             g_col = np.array([s["len"] / s["col"] - 1 for s in ok if math.isfinite(s["col"])]) * 100
-            rows.append({"map": mp.stem, "planner": name, "lines": len(pick),
+            rows.append({"map": bare, "planner": name, "lines": len(pick),
                          "lines_with_column_path": n_col, "runs": len(st),
                          "success": f"{len(ok)}/{len(st)}",
                          "gap_col_pct": float(g_col.mean()) if len(g_col) else math.nan,
@@ -219,12 +228,14 @@ def movingai(table, args, base_cfg, seeds):
                          "gap_any_max_pct": float(g_any.max()) if len(g_any) else math.nan,
                          "fallbacks": sum(s["fallback"] for s in st),
                          "time_mean": float(np.mean([s["time"] for s in st]))})
-        print(f"{mp.stem}: done", file=sys.stderr, flush=True)
+        print(f"{bare}: done", file=sys.stderr, flush=True)
     return rows
 
 
-def update_readme(block: str) -> None:
-    readme = ROOT / "README.md"
+def update_readme(block: str, readme: pathlib.Path = README) -> None:
+    """Replace the block between README_START and README_END of ``readme`` with ``block``."""
+    if not readme.is_file():
+        raise InputError("--readme", str(readme), "no such file (run from the repository root)")
     text = readme.read_text()
     if README_START not in text or README_END not in text:
         print("warning: README.md has no global-table markers; not updated", file=sys.stderr)
@@ -234,7 +245,7 @@ def update_readme(block: str) -> None:
     readme.write_text(text[:a] + "\n" + block.strip() + "\n" + text[b:])
 
 
-def main(argv=None):
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="few runs, small budget (smoke test)")
     ap.add_argument("--runs", type=int, default=30)
@@ -246,19 +257,23 @@ def main(argv=None):
     ap.add_argument("--scen-lines", type=int, default=8)
     ap.add_argument("--scen-runs", type=int, default=5)
     ap.add_argument("--no-movingai", action="store_true")
-    ap.add_argument("--readme", action="store_true", help="also replace README.md's table block")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "results"))
+    ap.add_argument("--readme", action="store_true",
+                    help="also replace ./README.md's table block (run from the repository root)")
+    ap.add_argument("--out", default="results/global",
+                    help="output folder (default: %(default)s; the repository's: docs/results)")
     ap.add_argument("--devices", type=int, default=None, metavar="N",
                     help="shard each planner's seed batch over the first N JAX devices (default: all)")
     args = ap.parse_args(argv)
     if args.devices is not None:
         from ghho_jax.batch import select_devices
-        from ghho_jax.errors import InputError
 
         try:
             select_devices(args.devices)
         except InputError as err:
             ap.error(f"--devices {args.devices}: {err.why}")
+    if args.readme and not README.is_file():     # before the long run, not after it
+        ap.error(f"--readme: no {README} in the current directory {pathlib.Path.cwd()} "
+                 "(run from the repository root)")
     if args.quick:
         args.runs, args.population, args.iterations = 3, 12, 20
         args.maps, args.scen_lines, args.scen_runs = ["paper-20"], 2, 2
@@ -382,7 +397,8 @@ def main(argv=None):
         update_readme(block)
     (out / "global_run.json").write_text(json.dumps(meta, indent=1, default=str))
     print("\n".join(text))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    exit_with_one_line_errors(main)

@@ -1,9 +1,13 @@
 """Navigation suites: random scenarios on several maps, and the named scenarios, for every planner.
 
-    .venv/bin/python eval/nav_suites.py random --maps paper-50 tests/data/room-32-32-4.map \
+    python -m ghho_jax.suites.nav_suites random --maps paper-50 movingai:room-32-32-4 \
         --n 1000 --seed0 10000 --planners ghho-dwa-replan ghho-dwa dwa --profile qbot2e
-    .venv/bin/python eval/nav_suites.py named --seeds 100 --seed0 1000 --profile paper
-    .venv/bin/python eval/nav_suites.py named --seeds 20 --backend native
+    python -m ghho_jax.suites.nav_suites named --seeds 100 --seed0 1000 --profile paper
+    python -m ghho_jax.suites.nav_suites named --seeds 20 --backend native
+
+(``eval/nav_suites.py`` in the repository runs this module with the same arguments; ``ghho-dwa
+eval navigation|physics`` runs it with those of ``ghho_jax.cli.EVAL_SUITES``.) ``--maps`` takes
+built-in names, bundled MovingAI names (``movingai:NAME``) or map files.
 
 Each (map or scenario, planner) batch is written to ``--out`` (default ``results/nav``) as one
 JSON file: the per-episode rows (with ``time_over_optimum`` = time to goal over the any-angle
@@ -22,6 +26,7 @@ import sys
 import time
 
 from ghho_jax.errors import InputError, exit_with_one_line_errors
+from ghho_jax.maps import MOVINGAI_PREFIX
 
 
 def _write(path: pathlib.Path, payload: dict) -> None:
@@ -32,7 +37,8 @@ def _write(path: pathlib.Path, payload: dict) -> None:
 
 def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path,
               failed=()) -> dict:
-    """One (suite, planner) batch through :func:`ghho_jax.evaluate`, written as one JSON file."""
+    """One (suite, planner) batch through :func:`ghho_jax.evaluate`, written as one JSON file
+    (its ``command``: ``args.command`` when :func:`main` set it, else ``sys.argv``)."""
     from ghho_jax import evaluate
     from ghho_jax.nav.navigate import GLOBAL_ALGOS
 
@@ -48,7 +54,8 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
     payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
                "overrides": overrides, **ev.to_json(), "episodes": ev.to_json()["rows"],
                "scenarios_not_made": list(failed), "wall_s": time.perf_counter() - t0,
-               "note": ev.result.note, "command": " ".join(sys.argv)}
+               "note": ev.result.note,
+               "command": getattr(args, "command", None) or " ".join(sys.argv)}
     payload.pop("rows")
     _write(path, payload)
     return payload
@@ -94,6 +101,9 @@ def main(argv=None) -> int:
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--out", default="results/nav")
     args = ap.parse_args(argv)
+    # the command that reproduces the batch files: the script's own when run as one
+    args.command = " ".join(sys.argv if argv is None else ["python -m ghho_jax.suites.nav_suites",
+                                                           *argv])
     from ghho_jax.compile_cache import enable
     from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
@@ -108,7 +118,7 @@ def main(argv=None) -> int:
             made, failed = random_scenarios(gm, range(args.seed0, args.seed0 + args.n),
                                             n_unknown=args.unknown, n_moving=args.moving,
                                             profile=args.profile)
-            name = pathlib.Path(m).stem
+            name = pathlib.Path(m.removeprefix(MOVINGAI_PREFIX)).stem   # file names as before
             for planner in args.planners:
                 payloads.append(run_batch(name, made, [sc.seed for sc in made], planner, args, out,
                                           failed))
