@@ -25,7 +25,7 @@ def named_run():
     return by
 
 
-@pytest.mark.slow
+@pytest.mark.suite
 @pytest.mark.parametrize("name", scenario_names())
 def test_named_scenario_is_reached_on_20_seeds(named_run, name):
     eps = named_run[name]
