@@ -62,30 +62,75 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
 
 
 def table(payloads: list[dict]) -> str:
-    lines = ["| suite | planner | reached | at-fault collisions | no way | failure classes "
-             "| median time / optimum | gap median / p1 (m) | wall s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| suite | planner | robot, backend | reached | at-fault collisions | no way "
+             "| failure classes | median time / optimum | gap median / p1 (m) | wall s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for p in payloads:
         s = p["summary"]
         lo, hi = s["reached_ci95"]
         tto = (s.get("time_over_optimum") or {}).get("median")
         gap = s.get("gap") or {}
         classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
+        who = f"| {p['name']} | {p['planner']} | {p.get('profile')}, {p.get('backend')} "
         lines.append(
-            f"| {p['name']} | {p['planner']} | {s['reached']}/{s['rated']} = "
+            f"{who}| {s['reached']}/{s['rated']} = "
             f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] | "
             f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%) | {s['no_way_scenarios']} | "
             f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
             f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f} |"
             if tto is not None else
-            f"| {p['name']} | {p['planner']} | {s['reached']}/{s['rated']} | {s['collision']} | "
+            f"{who}| {s['reached']}/{s['rated']} | {s['collision']} | "
             f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f} |")
     return "\n".join(lines)
 
 
+MARKERS = {"README.md": ("<!-- nav-table:start (eval/nav_suites.py) -->", "<!-- nav-table:end -->"),
+           "docs/benchmarks.md": ("<!-- nav-table:start -->", "<!-- nav-table:end -->")}
+
+
+def tables(argv) -> int:
+    """``table DIR [DIR ...] [--docs]``: the table of every batch file in the folders (sorted by
+    suite, then planner); ``--docs`` also writes it between the markers of README.md and
+    docs/benchmarks.md (run from the repository root)."""
+    ap = argparse.ArgumentParser(prog="nav_suites table")
+    ap.add_argument("dirs", nargs="+")
+    ap.add_argument("--docs", action="store_true")
+    args = ap.parse_args(argv)
+    payloads = []
+    for d in args.dirs:
+        folder = pathlib.Path(d)
+        if not folder.is_dir():
+            raise InputError("dir", d, "not a folder")
+        for f in sorted(folder.glob("*.json")):
+            p = json.loads(f.read_text())
+            if "summary" in p and "planner" in p:
+                p.setdefault("source", str(f))
+                payloads.append(p)
+    if not payloads:
+        raise InputError("dirs", args.dirs, "no batch files (*.json) in them")
+    payloads.sort(key=lambda p: (p["name"], p["profile"], p["backend"], p["planner"]))
+    lines = [table(payloads), "",
+             "Rows: " + "; ".join(sorted({f"`{p.get('command', '?')}`" for p in payloads}))]
+    text = "\n".join(lines)
+    print(text)
+    if args.docs:
+        for doc, (a, b) in MARKERS.items():
+            path = pathlib.Path(doc)
+            if not path.exists() or a not in path.read_text():
+                raise InputError("--docs", doc, f"no {a} marker here (run from the repository root)")
+            body = path.read_text()
+            i, j = body.index(a) + len(a), body.index(b)
+            path.write_text(body[:i] + "\n" + text + "\n" + body[j:])
+    return 0
+
+
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["table"]:
+        return tables(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("suite", choices=["random", "named"])
+    ap.add_argument("suite", choices=["random", "named", "table"],
+                    help="table DIR... [--docs]: the table of the batch files in the folders")
     ap.add_argument("--maps", nargs="+", default=["paper-50"], help="random: built-in names or map files")
     ap.add_argument("--n", type=int, default=100, help="random: scenarios per map")
     ap.add_argument("--seed0", type=int, default=10000, help="first scenario / GHHO seed")
