@@ -535,6 +535,32 @@ def _result(name, params, grid_map, start, goal, spec, prob_np, info, out: RunOu
         time_s=time_s, reason=reason, extra=extra)
 
 
+def _group_problems(name: str, params, grid_maps, starts, goals, seeds, key_fields):
+    """The shared prologue of :func:`solve_many` and :func:`solve_each`: the results decided on
+    the host (trivial or unreachable problems), the built problems, and the problem indices
+    grouped by (spec, shapes of ``key_fields``, frame transpose)."""
+    import jax
+
+    results: list[PlanResult | None] = [None] * len(seeds)
+    groups: dict[Any, list[int]] = {}
+    built: dict[int, Any] = {}
+    for i, (gm, s, g) in enumerate(zip(grid_maps, starts, goals)):
+        s, g = validate_start_goal(gm, s, g)
+        trivial = _trivial(name, params, gm, s, g, [seeds[i]])
+        if trivial is not None:
+            results[i] = trivial[0]
+            continue
+        got = problem_for(gm, s, g, params)
+        if isinstance(got, enc.Unreachable):
+            results[i] = _failed(name, params, gm, s, g, seeds[i], str(got))
+            continue
+        built[i] = got
+        spec, prob_np, _, info = got
+        shapes = tuple(np.shape(a) for f in key_fields for a in jax.tree.leaves(getattr(prob_np, f)))
+        groups.setdefault((spec, shapes, bool(info.get("transpose"))), []).append(i)
+    return results, built, groups
+
+
 def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, seeds) -> list[PlanResult]:
     """Many planning problems on ONE map (run ``i``: ``starts[i] -> goals[i]`` with ``seeds[i]``)
     as few batched computations: the problems are grouped by their static encoding
@@ -551,23 +577,8 @@ def solve_many(name: str, run_fn: Callable, params, grid_map, starts, goals, see
     if not (len(starts) == len(goals) == len(seeds)):
         raise InputError("starts", len(starts), f"need one start and one goal per seed ({len(seeds)})")
     static = static_params(params)
-    results: list[PlanResult | None] = [None] * len(seeds)
-    groups: dict[Any, list[int]] = {}
-    built: dict[int, Any] = {}
-    for i, (s, g) in enumerate(zip(starts, goals)):
-        s, g = validate_start_goal(grid_map, s, g)
-        trivial = _trivial(name, params, grid_map, s, g, [seeds[i]])
-        if trivial is not None:
-            results[i] = trivial[0]
-            continue
-        got = problem_for(grid_map, s, g, params)
-        if isinstance(got, enc.Unreachable):
-            results[i] = _failed(name, params, grid_map, s, g, seeds[i], str(got))
-            continue
-        built[i] = got
-        spec, prob_np, _, info = got
-        shapes = tuple(np.shape(getattr(prob_np, f)) for f in enc.PER_PROBLEM)
-        groups.setdefault((spec, shapes, bool(info.get("transpose"))), []).append(i)
+    results, built, groups = _group_problems(name, params, [grid_map] * len(seeds), starts, goals,
+                                             seeds, enc.PER_PROBLEM)
     corners = enc.convex_corners(grid_map.occupancy) if params.refine else None
     n_devices = _n_devices(params)
     for (spec, _, _), idx in groups.items():
@@ -603,9 +614,9 @@ def solve_each(name: str, run_fn: Callable, params, grid_maps, starts, goals, se
     """Many planning problems, each on its OWN map (run ``i``: ``starts[i] -> goals[i]`` on
     ``grid_maps[i]`` with ``seeds[i]``; the maps share one shape, e.g. a known map plus different
     sensed obstacles): grouped by static encoding like :func:`solve_many`, every table stacked per
-    problem. A group's batch is padded to a power of two, so a stream of small batches (replanning
-    requests) compiles at most log2 programs per encoding. A run depends only on its seed, its
-    problem and the batch width."""
+    problem. A group runs as calls of one fixed size (``device_batch`` x devices, the last one
+    padded), so a stream of small batches (replanning requests) compiles one program per
+    encoding. A run depends only on its seed, its problem and the batch width."""
     import jax
 
     seeds = check_seeds(seeds)
@@ -614,23 +625,8 @@ def solve_each(name: str, run_fn: Callable, params, grid_maps, starts, goals, se
         raise InputError("grid_maps", len(grid_maps),
                          f"need one map, start and goal per seed ({len(seeds)})")
     static = static_params(params)
-    results: list[PlanResult | None] = [None] * len(seeds)
-    groups: dict[Any, list[int]] = {}
-    built: dict[int, Any] = {}
-    for i, (gm, s, g) in enumerate(zip(grid_maps, starts, goals)):
-        s, g = validate_start_goal(gm, s, g)
-        trivial = _trivial(name, params, gm, s, g, [seeds[i]])
-        if trivial is not None:
-            results[i] = trivial[0]
-            continue
-        got = problem_for(gm, s, g, params)
-        if isinstance(got, enc.Unreachable):
-            results[i] = _failed(name, params, gm, s, g, seeds[i], str(got))
-            continue
-        built[i] = got
-        spec, prob_np, _, info = got
-        shapes = tuple(np.shape(a) for a in jax.tree.leaves(prob_np))
-        groups.setdefault((spec, shapes, bool(info.get("transpose"))), []).append(i)
+    results, built, groups = _group_problems(name, params, grid_maps, starts, goals, seeds,
+                                             enc.Problem._fields)
     n_devices = _n_devices(params)
     for (spec, _, _), idx in groups.items():
         fields = jax.tree.map(lambda *a: np.stack([np.asarray(x) for x in a]),
