@@ -33,6 +33,7 @@ m/s, radii in metres. An unknown box is a block of whole cells ``[x0, x1) x [y0,
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -212,45 +213,90 @@ NARROW_DISC_RADIUS = 0.25  # m: the discs of the last draws, for one-cell aisles
 NOMINAL_SPEED = 1.0  # m/s, used only to time the moving discs of the named scenarios
 
 
-#: The route the named ``paper-50`` scenarios put their obstacles on (cell-centre coordinates):
-#: the key points of the best column-encoded path (GHHO's encoding, one row per column) that keeps
-#: the paper robot's planning clearance (radius 0.3 m + 0.15 m margin) from the known map -- the
-#: route GHHO converges to (the QBot 2e's clearance gives the same corridor and length). The paper
-#: places its unknown obstacles on its planner's own path (Figs. 14-15).
+#: The two routes the named ``paper-50`` scenarios put their obstacles on (cell-centre
+#: coordinates); each box and disc is placed on both, at about the same fraction of its length
+#: (a box or wall moves along the route, by at most 10 % of its length, to where it leaves
+#: ``NAMED_PASSAGE`` beside it: a way round that the local planner can find), so a planner
+#: meets them whichever of the two corridors it takes. The paper places its unknown
+#: obstacles on its planner's own path (Figs. 14-15).
+#:
+#: ``GHHO_ROUTE_PAPER50``: the key points of the best column-encoded path (GHHO's encoding, one
+#: row per column) that keeps the paper robot's planning clearance (0.3 m + 0.15 m) from the
+#: known map, the corridor above the diagonal that the faithful GHHO takes.
 GHHO_ROUTE_PAPER50 = np.array([
     [0.5, 0.5], [1.5, 4.5], [2.5, 9.5], [4.5, 17.5], [5.5, 22.5], [9.5, 22.5], [24.5, 37.5],
     [32.5, 37.5], [42.5, 47.5], [47.5, 47.5], [49.5, 49.5]])
+#: ``OPTIMUM_ROUTE_PAPER50``: the any-angle optimum with the same clearance (72.89 m; ``ghho-dwa
+#: plan --map paper-50 --algo anyangle --set radius_m=0.45``), the corridor below the diagonal
+#: that ``ghho+`` (the practical mode's global planner) takes; its arcs round to these vertices.
+OPTIMUM_ROUTE_PAPER50 = np.array([
+    [0.5, 0.5], [14.8, 9.4], [25.4, 13.9], [25.6, 16.3], [37.3, 24.7], [49.5, 49.5]])
+NAMED_ROUTES_PAPER50 = (GHHO_ROUTE_PAPER50, OPTIMUM_ROUTE_PAPER50)
+
+
+#: Room (m) a named obstacle leaves beside it: the paper robot's planning diameter, 2 x 0.45 m.
+NAMED_PASSAGE = 0.9
+
+
+def _open_fraction(grid_map: GridMap, path: np.ndarray, frac: float, half_extent: float,
+                   search: float = 0.1) -> float:
+    """The fraction nearest ``frac`` (within ``search``) where the known map's clearance is at
+    least ``half_extent + NAMED_PASSAGE`` (m), so an obstacle of that half-extent there leaves a
+    way round it; where none is, the fraction of the largest clearance."""
+    from ghho_jax.geometry import sample_field
+
+    field = _known_field(grid_map)
+    fr = frac + np.linspace(-search, search, 41)
+    fr = fr[(fr > 0.05) & (fr < 0.95)]
+    fr = fr[np.argsort(np.abs(fr - frac), kind="stable")]
+    pts = np.stack([_point_at(path, f)[0] for f in fr])
+    clear = sample_field(field, 4, pts)
+    ok = np.nonzero(clear >= half_extent + NAMED_PASSAGE)[0]
+    return float(fr[ok[0]] if len(ok) else fr[int(np.argmax(clear))])
 
 
 def _paper50_named(name: str) -> Scenario:
     sc = builtin_scenario("paper-50")
     gm, start, goal = sc.grid_map, sc.start, sc.goal
-    path = GHHO_ROUTE_PAPER50
 
     def box(frac, size=(2, 2), shift=(0.0, 0.0)):
-        p, _, _ = _point_at(path, frac)
-        return _clip_box(_box_at(p + np.asarray(shift), size), gm)
+        out = []
+        for path in NAMED_ROUTES_PAPER50:
+            f = _open_fraction(gm, path, frac, 0.5 * math.hypot(*size) * gm.resolution)
+            p, _, _ = _point_at(path, f)
+            out.append(_clip_box(_box_at(p + np.asarray(shift), size), gm))
+        return out
 
     def disc(frac, amplitude=4.0, speed=0.5, radius=0.4):
-        return _crossing_disc(gm, path, frac, amplitude, speed, radius, NOMINAL_SPEED)
+        return [_crossing_disc(gm, path, frac, amplitude, speed, radius, NOMINAL_SPEED)
+                for path in NAMED_ROUTES_PAPER50]
 
     def wall(frac, length=5):
-        p, d, _ = _point_at(path, frac)
-        horizontal_path = abs(d[0]) >= abs(d[1])
-        size = (1, length) if horizontal_path else (length, 1)
-        return _clip_box(_box_at(p, size), gm)
+        out = []
+        for path in NAMED_ROUTES_PAPER50:
+            p, d, _ = _point_at(path, _open_fraction(gm, path, frac, 0.5 * length * gm.resolution))
+            horizontal_path = abs(d[0]) >= abs(d[1])
+            size = (1, length) if horizontal_path else (length, 1)
+            out.append(_clip_box(_box_at(p, size), gm))
+        return out
+
+    def each(*groups):
+        return [item for g in groups for item in g]
 
     specs = {
         "unknown-0": ([], [], "no unknown obstacle (Fig. 13)"),
-        "unknown-1": ([box(0.5)], [], "one unknown 2x2 box on the GHHO route (Fig. 14)"),
-        "unknown-many": ([box(0.25), box(0.5, (1, 1)), box(0.75)], [],
-                         "three unknown boxes on the GHHO route (Fig. 15)"),
-        "dynamic-1": ([box(0.35)], [disc(0.65)], "one unknown box, one moving disc crossing the path"),
-        "dynamic-2": ([box(0.5)], [disc(0.3), disc(0.75, speed=0.4)],
-                      "one unknown box, two moving discs crossing the path"),
-        "dynamic-3": ([wall(0.45)], [disc(0.75)], "a continuous unknown wall across the path, one moving disc"),
-        "dynamic-4": ([box(0.2), box(0.5, (1, 1)), box(0.8)], [disc(0.35), disc(0.6, speed=0.3), disc(0.9)],
-                      "three unknown boxes, three moving discs"),
+        "unknown-1": (box(0.5), [], "one unknown 2x2 box on each of the two routes (Fig. 14)"),
+        "unknown-many": (each(box(0.25), box(0.5, (1, 1)), box(0.75)), [],
+                         "three unknown boxes on each of the two routes (Fig. 15)"),
+        "dynamic-1": (box(0.35), disc(0.65),
+                      "one unknown box and one moving disc crossing each of the two routes"),
+        "dynamic-2": (box(0.5), each(disc(0.3), disc(0.75, speed=0.4)),
+                      "one unknown box and two moving discs crossing each of the two routes"),
+        "dynamic-3": (wall(0.45), disc(0.75),
+                      "a continuous unknown wall across each of the two routes, one moving disc"),
+        "dynamic-4": (each(box(0.2), box(0.5, (1, 1)), box(0.8)),
+                      each(disc(0.35), disc(0.6, speed=0.3), disc(0.9)),
+                      "three unknown boxes and three moving discs on each of the two routes"),
     }
     boxes, moving, description = specs[name]
     return _make(name, gm, start, goal, boxes, moving, DEFAULT_PROFILE, description)

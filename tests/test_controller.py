@@ -212,3 +212,50 @@ def test_config_overrides_and_validation():
         with pytest.raises(InputError):
             cfg.replace(**bad)
     assert hash(cfg) == hash(ctl.practical_mode(qbot()))
+
+
+# --------------------------------------------------------------------------- faithful-mode options
+def test_key_points_keep_the_vertices_a_straight_segment_cannot_skip():
+    from ghho_jax.nav.setup import key_points
+
+    occ = np.zeros((H, W), bool)
+    zigzag = np.array([[0.5, 0.5], [1.5, 2.5], [2.5, 1.5], [3.5, 3.5], [10.5, 4.5]])
+    np.testing.assert_allclose(key_points(occ, zigzag, 0.5), zigzag[[0, -1]])   # open: one segment
+    occ[0:8, 5] = True                       # a wall across the straight line: the path goes round
+    path = np.array([[0.5, 0.5], [3.5, 3.5], [4.5, 9.5], [6.5, 9.5], [10.5, 4.5]])
+    kp = key_points(occ, path, 0.5)
+    assert 2 < len(kp) < len(path) and (kp[0] == path[0]).all() and (kp[-1] == path[-1]).all()
+    from ghho_jax.geometry import path_clearance
+    assert path_clearance(occ, kp) >= 0.5 - 1e-9       # every kept segment keeps the clearance
+    np.testing.assert_allclose(key_points(occ, path, 0.0), path)                # off: unchanged
+
+
+def test_corner_speed_is_the_turn_arc_speed_at_the_key_point_and_braking_room_before_it():
+    cfg = ctl.paper_mode(default_config("paper"))
+    d = cfg.dwa
+    route = ctl.make_route([[0, 0], [10, 0], [10, 10]])           # a 90 degree turn at (10, 0)
+    at = float(ctl.corner_cap(cfg, route, jnp.array([10.0 - d.subgoal_radius, 0.0]), jnp.int32(1)))
+    assert at == pytest.approx(d.w_max * d.subgoal_radius / math.tan(math.pi / 4), rel=1e-4)
+    far = float(ctl.corner_cap(cfg, route, jnp.array([2.0, 0.0]), jnp.int32(1)))
+    assert far == pytest.approx(math.sqrt(at ** 2 + 2 * d.brake_v * (8.0 - d.subgoal_radius)), rel=1e-4)
+    straight = ctl.make_route([[0, 0], [10, 0], [20, 0]])
+    assert float(ctl.corner_cap(cfg, straight, jnp.array([9.0, 0.0]), jnp.int32(1))) > 10 * d.v_max
+    goal = float(ctl.corner_cap(cfg, route, jnp.array([10.0, 9.0]), jnp.int32(2)))
+    assert goal >= d.v_max                                          # no cap towards the goal
+
+
+def test_named_obstacles_sit_on_both_named_routes():
+    from ghho_jax.scenarios import NAMED_ROUTES_PAPER50, get_scenario
+
+    def dist(p, poly):
+        a, b = poly[:-1], poly[1:]
+        ab = b - a
+        u = np.clip(((p - a) * ab).sum(1) / (ab * ab).sum(1), 0, 1)
+        return np.min(np.hypot(*(a + u[:, None] * ab - p).T))
+
+    for name in ("unknown-1", "unknown-many", "dynamic-4"):
+        sc = get_scenario(name)
+        centres = (sc.unknown_boxes[:, :2] + sc.unknown_boxes[:, 2:]) / 2.0
+        for route in NAMED_ROUTES_PAPER50:
+            near = [dist(c, route) < 1.5 for c in centres]
+            assert sum(near) == len(centres) // 2, (name, near)

@@ -80,6 +80,26 @@ class ControllerConfig:
       robot's progress along the route has passed it (the paper says "arrive at the local subgoal
       point" without a rule; a robot whose turning circle is wider than ``subgoal_radius``
       overshoots a key point at a sharp turn and would otherwise turn back for it).
+    * ``key_points``: the route handed to the controller is the global path reduced to its key
+      points (:func:`ghho_jax.nav.setup.key_points`): from each kept vertex straight to the
+      farthest later vertex that the segment reaches keeping :attr:`keypoint_clearance` from the
+      known map. The paper hands "key points of the global path" to the DWA without saying how
+      they are chosen; a column-encoded path has a vertex in every column, most of them small
+      zig-zags that a robot turning on a 4.3 m circle cannot follow.
+    * ``trap_unknown_only``: with a global route, the DWA's dynamic weighting (Sec. 3.1.4) may
+      act only while a sensed unknown box is within ``dwa.trap_max_range``. The route was planned
+      around the known map, so a known wall across the fan is one the route passes; with the
+      weighting free to act there, a robot a little off a route that threads two known blocks
+      sees a "continuous obstacle", turns its heading weight negative and drives away.
+    * ``corner_speed``: in ``keypoints`` mode the DWA's samples are capped at the speed from
+      which the robot can still make the turn at the current key point: an arc tangent to the
+      approach and to the next leg, touching them ``subgoal_radius`` from the key point, has
+      radius ``R = subgoal_radius / tan(phi / 2)`` (phi: the turn angle), so the robot must arrive
+      at ``v_c = w_max R`` or slower, and may be at ``sqrt(v_c^2 + 2 b (d - subgoal_radius))`` at
+      distance ``d`` (b: the braking limit). The paper's Table 9 robot (20 deg/s, 0.2 m/s^2)
+      turns on a 4.3 m circle at full speed; without the cap it overshoots the key points of a
+      sharp turn and leaves the route. Eq. (19)'s admissible velocities bound the speed by the
+      braking distance to obstacles; this bounds it by the braking distance to the turn.
     * ``skip_covered``: in ``keypoints`` mode a key point that a sensed unknown box covers (its
       clearance is below the robot radius) can never be reached, so it is passed over (the paper
       does not say; without it the robot circles the box until stuck). The goal never is.
@@ -108,6 +128,9 @@ class ControllerConfig:
     plan_margin: float = 0.15
     skip_covered: bool = True
     pass_keypoints: bool = True
+    corner_speed: bool = False
+    key_points: bool = False
+    trap_unknown_only: bool = False
     progress_min: float = 0.3
     progress_time: float = 8.0
     recover: bool = False
@@ -127,6 +150,11 @@ class ControllerConfig:
 
     def replace(self, **overrides: Any) -> "ControllerConfig":
         return with_overrides(self, **overrides)
+
+    @property
+    def keypoint_clearance(self) -> float:
+        """The clearance (m) of the ``key_points`` segments: the plan's, radius + plan_margin."""
+        return self.dwa.radius + self.plan_margin
 
     @property
     def radius(self) -> float:
@@ -149,7 +177,8 @@ class ControllerConfig:
             check_number(f, getattr(self, f), nonnegative=True)
         check_number("lookahead_points", self.lookahead_points, integer=True, minimum=1)
         check_number("max_replans", self.max_replans, integer=True, nonnegative=True)
-        for f in ("skip_covered", "pass_keypoints", "recover", "replan"):
+        for f in ("skip_covered", "pass_keypoints", "corner_speed", "key_points",
+                  "trap_unknown_only", "recover", "replan"):
             if not isinstance(getattr(self, f), bool):
                 raise InputError(f, getattr(self, f), "must be true or false")
         if self.los_margin > self.plan_margin:
@@ -412,6 +441,23 @@ def _recovery_command(cfg: ControllerConfig, world: World, robot: Any, t: Any, m
     return v_cmd, w_cmd
 
 
+def corner_cap(cfg: ControllerConfig, route: Route, xy: Any, k: Any) -> Any:
+    """The ``corner_speed`` cap (m/s) on the approach to key point ``k`` (config docstring); no cap
+    (v_max) towards the goal."""
+    d = cfg.dwa
+    last = route.n - 1
+    kp = route.pts[k]
+    nxt = route.pts[jnp.minimum(k + 1, last)]
+    a_in, a_out = kp - xy, nxt - kp
+    n_in = jnp.sqrt(jnp.sum(a_in ** 2))
+    n_out = jnp.sqrt(jnp.sum(a_out ** 2))
+    cos_phi = jnp.sum(a_in * a_out) / jnp.maximum(n_in * n_out, 1e-9)
+    phi = jnp.arccos(jnp.clip(cos_phi, -1.0, 1.0))                      # turn angle, 0..pi
+    r_turn = d.subgoal_radius / jnp.tan(jnp.maximum(phi, 1e-3) / 2.0)
+    v_c = jnp.where((k < last) & (n_out > 1e-6), d.w_max * r_turn, d.v_max)
+    return jnp.sqrt(v_c ** 2 + 2.0 * d.brake_v * jnp.maximum(n_in - d.subgoal_radius, 0.0))
+
+
 def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState, pose: Any,
             vel: Any, t: Any) -> tuple[CtrlState, Any, Info]:
     """One control period: ``(state, command (v, w), Info)`` from the observed ``pose`` (x, y,
@@ -504,7 +550,15 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
         t_stall = jnp.where(stall, t, t_stall)
 
     # ---- the command
-    v, w, step = dwa_step(d, world, robot, target, t, sensed)
+    v_cap = corner_cap(cfg, route, xy, k) if (cfg.corner_speed and cfg.targeting == "keypoints") \
+        else None
+    if cfg.trap_unknown_only:
+        from ghho_jax.dwa.world import box_distance_xy
+        near = box_distance_xy(xy[0], xy[1], world.boxes, sensed & world.box_valid)
+        trap_ok = near < d.trap_max_range
+    else:
+        trap_ok = True
+    v, w, step = dwa_step(d, world, robot, target, t, sensed, trap_allowed=trap_ok, v_cap=v_cap)
     if cfg.recover:
         rv, rw = _recovery_command(cfg, world, robot, t, mode, target, sensed)
         in_rec = (mode == TURN) | (mode == BACK)

@@ -244,22 +244,24 @@ def line_of_sight(config: DWAConfig, world: World, xy: Any, goal: Any, dist_fn: 
 
 
 def dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t: Any,
-             sensed: Any, trap_allowed: Any = True) -> tuple[Any, Any, StepInfo]:
+             sensed: Any, trap_allowed: Any = True, v_cap: Any = None) -> tuple[Any, Any, StepInfo]:
     """One control step. ``robot_state`` = ``[x, y, theta, v, w]`` (m, rad, m/s, rad/s),
     ``subgoal`` (2,) m, ``t`` the time (s, for the moving obstacles), ``sensed`` (U,) bool mask of
     the unknown boxes the robot knows, ``trap_allowed`` () bool: False suspends the dynamic
-    weighting (the episode's ``orbit_guard`` option). Returns ``(v, w, StepInfo)``. Pure; jit with
+    weighting (the episode's ``orbit_guard`` option), ``v_cap`` () m/s or None: samples faster are
+    inadmissible, except the window's slowest (the controller's corner speed). Returns
+    ``(v, w, StepInfo)``. Pure; jit with
     ``config`` static (it is a static pytree, so ``jax.jit(dwa_step)`` works directly). Called
     outside any trace (eagerly) it runs the cached :func:`jitted_step` instead of dispatching
     its few hundred operations one by one."""
-    args = (world, robot_state, subgoal, t, sensed, trap_allowed)
+    args = (world, robot_state, subgoal, t, sensed, trap_allowed, v_cap)
     if not any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
         return jitted_step(config)(*args)
     return _dwa_step(config, *args)
 
 
 def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t: Any,
-              sensed: Any, trap_allowed: Any = True) -> tuple[Any, Any, StepInfo]:
+              sensed: Any, trap_allowed: Any = True, v_cap: Any = None) -> tuple[Any, Any, StepInfo]:
     robot_state = jnp.asarray(robot_state, jnp.float32)
     subgoal = jnp.asarray(subgoal, jnp.float32)
     t = jnp.asarray(t, jnp.float32)
@@ -362,6 +364,8 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         sin_e = jnp.where(target_err > jnp.pi / 2, 1.0, jnp.sin(target_err))
         v_turn = cfg.w_max * d_target / (2.0 * jnp.maximum(sin_e, 1e-6))
         ok = ok & (v <= jnp.maximum(v_turn, vs[0]) + 1e-6)
+    if v_cap is not None:
+        ok = ok & (v <= jnp.maximum(v_cap, vs[0]) + 1e-6)
     cands = costs.Candidates(v=v, w=w, end_x=gx[:, -1], end_y=gy[:, -1], end_theta=pth[:, -1],
                              gap=gap, admissible=ok)
 

@@ -174,8 +174,9 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         elif planner in ("hho", "ghho"):
             routes.append(ctl.make_route(sc.grid_map.to_world(np.asarray(p.path, float))))
         else:
-            routes.append(setup.route_from_path(sc.grid_map, p.path, tolerance_m=cfg.plan_margin,
-                                                clearance_m=cfg.radius))
+            routes.append(setup.route_from_path(
+                sc.grid_map, p.path, tolerance_m=cfg.plan_margin, clearance_m=cfg.radius,
+                keypoint_clearance_m=cfg.keypoint_clearance if cfg.key_points else 0.0))
     starts = np.stack([setup.start_pose(sc, None if r is None or int(r.n) < 2 else np.asarray(r.pts[1]))
                        for sc, r in zip(scs, routes)])
     filler = [r if r is not None else setup.goal_route(sc) for sc, r in zip(scs, routes)]

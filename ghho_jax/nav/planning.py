@@ -182,8 +182,10 @@ class Replanner:
             for item, p in zip(todo, got):
                 j, known, _, _, _, xy = item
                 if p is not None and p.success:
-                    out[j] = setup.route_from_path(known, p.path, tolerance_m=cfg.plan_margin,
-                                                   clearance_m=cfg.radius, start_m=xy, size=None)
+                    out[j] = setup.route_from_path(
+                        known, p.path, tolerance_m=cfg.plan_margin, clearance_m=cfg.radius,
+                        start_m=xy, size=None,
+                        keypoint_clearance_m=cfg.keypoint_clearance if cfg.key_points else 0.0)
                 else:
                     left.append(item)
             todo = left

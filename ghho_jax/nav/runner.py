@@ -217,10 +217,12 @@ Replanner = Callable[[int, np.ndarray, np.ndarray, float], "ctl.Route | None"]
 def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, starts: Any,
                  max_steps: int, *, t0: Any = 0.0, sensed: Any = None,
                  replanner: Replanner | None = None, traces: bool = False, active: Any = None,
-                 seg_steps: int = 128, max_width: int = 128, devices: int | None = None,
+                 seg_steps: int = 128, max_width: int | None = None, devices: int | None = None,
                  device_batch: int | None = None) -> dict[str, Any]:
     """Run B episodes (``routes`` stacked, ``starts`` (B, 5) or (B, 3)) to their end.
 
+    ``max_width``: most episodes stepped at once (None: 128 on the CPU, 2048 on an accelerator,
+    which needs the width).
     ``active`` (B,) bool: False episodes never start (no global plan).
     ``replanner(i, pose (5,), sensed (U,), t)`` answers episode ``i``'s replanning request with a
     :class:`~ghho_jax.dwa.controller.Route` (host NumPy), None (no way left: the episode ends) or
@@ -234,6 +236,8 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
 
     max_steps = int(check_number("max_steps", max_steps, integer=True, minimum=1))
     seg_steps = int(check_number("seg_steps", seg_steps, integer=True, minimum=1))
+    if max_width is None:
+        max_width = 128 if jax.default_backend() == "cpu" else 2048
     max_width = _power_of_two_at_least(int(check_number("max_width", max_width, integer=True,
                                                         minimum=1)))
     starts = np.asarray(starts, np.float32)

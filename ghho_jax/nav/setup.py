@@ -115,15 +115,34 @@ def simplify(occ: np.ndarray, path: np.ndarray, tolerance: float, clearance: flo
     return np.asarray(out)
 
 
+def key_points(occ: np.ndarray, path: np.ndarray, clearance: float) -> np.ndarray:
+    """The key points of a path (grid coords): from each kept vertex, the farthest later vertex
+    that the straight segment reaches keeping ``clearance`` (cells) from the known map (the
+    usual redundant-node removal); where no segment keeps it (a one-cell door), the next vertex."""
+    path = np.asarray(path, float)
+    if len(path) < 3 or clearance <= 0:
+        return path
+    out, i = [path[0]], 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not _segment_clear(occ, path[i], path[j], clearance):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return np.asarray(out)
+
+
 def route_from_path(grid_map: Any, path_grid: Any, *, tolerance_m: float = 0.0,
                     clearance_m: float = 0.0, start_m: np.ndarray | None = None,
-                    size: int | None = None) -> ctl.Route:
+                    size: int | None = None, keypoint_clearance_m: float = 0.0) -> ctl.Route:
     """The controller's route of a global path in grid coordinates (module docstring);
-    ``start_m`` (m) is prepended when given (a replan from the robot's position)."""
+    ``start_m`` (m) is prepended when given (a replan from the robot's position);
+    ``keypoint_clearance_m`` > 0 reduces the path to its :func:`key_points` first."""
     path = np.asarray(path_grid, float).reshape(-1, 2)
     if len(path) == 0:
         raise InputError("path", path.tolist(), "empty path")
     res = grid_map.resolution
+    path = key_points(grid_map.occupancy, path, keypoint_clearance_m / res)
     path = simplify(grid_map.occupancy, path, tolerance_m / res, clearance_m / res)
     pts = grid_map.to_world(path)
     if start_m is not None:
