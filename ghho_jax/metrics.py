@@ -109,7 +109,8 @@ def count_turns(points: Any, angle_tol: float = DEFAULT_ANGLE_TOL, simplify_tol:
 
 
 def key_points(points: Any, angle_tol: float = DEFAULT_ANGLE_TOL) -> np.ndarray:
-    """Start, turning points and goal: the subgoals GHHO hands to DWA (Sec. 3.2)."""
+    """Start, turning points and goal of a polyline (collinear vertices merged). The route the
+    controller follows is reduced by :func:`ghho_jax.nav.setup.sight_key_points` instead."""
     return merge_collinear(points, angle_tol)
 
 

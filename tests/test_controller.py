@@ -216,7 +216,7 @@ def test_config_overrides_and_validation():
 
 # --------------------------------------------------------------------------- faithful-mode options
 def test_key_points_keep_the_vertices_a_straight_segment_cannot_skip():
-    from ghho_jax.nav.setup import key_points
+    from ghho_jax.nav.setup import sight_key_points as key_points
 
     occ = np.zeros((H, W), bool)
     zigzag = np.array([[0.5, 0.5], [1.5, 2.5], [2.5, 1.5], [3.5, 3.5], [10.5, 4.5]])

@@ -81,7 +81,7 @@ class ControllerConfig:
       point" without a rule; a robot whose turning circle is wider than ``subgoal_radius``
       overshoots a key point at a sharp turn and would otherwise turn back for it).
     * ``key_points``: the route handed to the controller is the global path reduced to its key
-      points (:func:`ghho_jax.nav.setup.key_points`): from each kept vertex straight to the
+      points (:func:`ghho_jax.nav.setup.sight_key_points`): from each kept vertex straight to the
       farthest later vertex that the segment reaches keeping :attr:`keypoint_clearance` from the
       known map. The paper hands "key points of the global path" to the DWA without saying how
       they are chosen; a column-encoded path has a vertex in every column, most of them small
@@ -210,8 +210,10 @@ def with_overrides(config: ControllerConfig, **overrides: Any) -> ControllerConf
 
 
 def paper_mode(dwa: DWAConfig) -> ControllerConfig:
-    """The paper's GHHO-DWA (Sec. 3.2): key points as subgoals, no recovery, no replanning."""
-    return ControllerConfig(dwa=dwa, targeting="keypoints", recover=False, replan=False).validate()
+    """The paper's GHHO-DWA (Sec. 3.2): the key points of the global path (``key_points``) as
+    subgoals, no recovery, no replanning."""
+    return ControllerConfig(dwa=dwa, targeting="keypoints", key_points=True, recover=False,
+                            replan=False).validate()
 
 
 def practical_mode(dwa: DWAConfig) -> ControllerConfig:

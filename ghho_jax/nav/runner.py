@@ -54,6 +54,8 @@ class Episode(NamedTuple):
     max_w: Any       # () rad/s
     max_dw: Any      # () rad/s per step
     sum_dth: Any     # () rad
+    limit: Any       # () int32 step limit (data, not a compile-time constant: one program for
+                     # every limit)
 
 
 class Trace(NamedTuple):
@@ -78,26 +80,27 @@ TRACE_FIELDS = Trace._fields
 
 
 def initial_episode(cfg: ctl.ControllerConfig, world: World, route: ctl.Route, start: Any,
-                    t0: Any, sensed: Any = None) -> Episode:
+                    t0: Any, sensed: Any = None, limit: Any = 0) -> Episode:
     start = jnp.asarray(start, jnp.float32)
     t0 = jnp.asarray(t0, jnp.float32)
     z = jnp.zeros((), jnp.float32)
     st = ctl.initial_state(cfg, world, route, start[:3], t0, sensed)
     return Episode(ctrl=st, robot=start, t=t0, steps=jnp.zeros((), jnp.int32),
                    collision=jnp.zeros((), bool), contact=jnp.zeros((), bool), length=z,
-                   min_clear=true_clearance(world, start[:2], t0), max_w=z, max_dw=z, sum_dth=z)
+                   min_clear=true_clearance(world, start[:2], t0), max_w=z, max_dw=z, sum_dth=z,
+                   limit=jnp.asarray(limit, jnp.int32))
 
 
-def running(ep: Episode, max_steps: int) -> Any:
+def running(ep: Episode) -> Any:
     """Still stepping: not ended, not waiting for a plan, below the step limit."""
-    return ~ep.ctrl.done & ~ep.collision & ~ep.ctrl.replan & (ep.steps < max_steps)
+    return ~ep.ctrl.done & ~ep.collision & ~ep.ctrl.replan & (ep.steps < ep.limit)
 
 
-def step(cfg: ctl.ControllerConfig, world: World, route: ctl.Route, ep: Episode,
-         max_steps: int) -> tuple[Episode, Trace]:
+def step(cfg: ctl.ControllerConfig, world: World, route: ctl.Route, ep: Episode
+         ) -> tuple[Episode, Trace]:
     """One step of one episode (a no-op, marked invalid, when it is not running)."""
     d = cfg.dwa
-    active = running(ep, max_steps)
+    active = running(ep)
     pose = ep.robot[:3]
     ctrl, cmd, info = ctl.control(cfg, world, route, ep.ctrl, pose, ep.robot[3:], ep.t)
     move = active & ~ctrl.done
@@ -119,7 +122,7 @@ def step(cfg: ctl.ControllerConfig, world: World, route: ctl.Route, ep: Episode,
         collision=at_fault, contact=ep.contact | contact, length=ep.length + jnp.abs(v) * d.dt,
         min_clear=jnp.minimum(ep.min_clear, c_new), max_w=jnp.maximum(ep.max_w, jnp.abs(w)),
         max_dw=jnp.maximum(ep.max_dw, jnp.abs(w - ep.robot[4])),
-        sum_dth=ep.sum_dth + jnp.abs(w) * d.dt)
+        sum_dth=ep.sum_dth + jnp.abs(w) * d.dt, limit=ep.limit)
     # the goal test happens at the control call: a call that ends the episode does not move it
     ended = ep._replace(ctrl=ctrl)
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(move, a, b), moved, ended)
@@ -136,8 +139,7 @@ CHUNK = 32
 
 
 @functools.lru_cache(maxsize=32)
-def segment_fn(cfg: ctl.ControllerConfig, max_steps: int, seg_steps: int, layout: str,
-               traces: bool) -> Callable:
+def segment_fn(cfg: ctl.ControllerConfig, seg_steps: int, layout: str, traces: bool) -> Callable:
     """``fn(world, routes, eps) -> (eps, traces | None)``: every episode of the (vmapped) batch
     advanced by at most ``seg_steps`` steps, in chunks of :data:`CHUNK` that stop once no episode
     of the batch is running."""
@@ -147,7 +149,7 @@ def segment_fn(cfg: ctl.ControllerConfig, max_steps: int, seg_steps: int, layout
 
     def run_chunk(world, route, ep):
         def body(e, _):
-            return step(cfg, world, route, e, max_steps)
+            return step(cfg, world, route, e)
         return lax.scan(body, ep, None, length=chunk)
 
     vchunk = jax.vmap(run_chunk, in_axes=(w_axis, 0, 0))
@@ -171,7 +173,7 @@ def segment_fn(cfg: ctl.ControllerConfig, max_steps: int, seg_steps: int, layout
 
         def cond(carry):
             i, e, _ = carry
-            return (i < n_chunks) & jnp.any(running(e, max_steps))
+            return (i < n_chunks) & jnp.any(running(e))
 
         _, eps, buf = lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), eps, buf))
         return eps, buf
@@ -181,8 +183,8 @@ def segment_fn(cfg: ctl.ControllerConfig, max_steps: int, seg_steps: int, layout
 
 @functools.lru_cache(maxsize=32)
 def _initial_fn(cfg: ctl.ControllerConfig, layout: str) -> Callable:
-    return jax.jit(jax.vmap(lambda w, r, s, t, se: initial_episode(cfg, w, r, s, t, se),
-                            in_axes=(world_axes(layout), 0, 0, 0, 0)))
+    return jax.jit(jax.vmap(lambda w, r, s, t, se, n: initial_episode(cfg, w, r, s, t, se, n),
+                            in_axes=(world_axes(layout), 0, 0, 0, 0, 0)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -257,11 +259,11 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
     world_rows, world_shared = split_world(world, layout)
     world_rows = jax.tree_util.tree_map(np.asarray, world_rows)
     eps = jax.tree_util.tree_map(np.array, _initial_fn(cfg, layout)(
-        world, routes, starts, t0, sensed))
+        world, routes, starts, t0, sensed, np.full(b, max_steps, np.int32)))
     if active is not None:          # episodes without a plan never start
         eps.ctrl.done[~np.asarray(active, bool)] = True
     group = episode_device_batch(device_batch)
-    seg = segment_fn(cfg, max_steps, seg_steps, layout, traces)
+    seg = segment_fn(cfg, seg_steps, layout, traces)
     no_way = np.zeros(b, bool)
     route_log: list[list[tuple[int, ctl.Route]]] = [[] for _ in range(b)]
     tr_rows: list[list[Any]] = [[] for _ in range(b)]
@@ -288,7 +290,7 @@ def run_episodes(cfg: ctl.ControllerConfig, world: World, routes: ctl.Route, sta
                 done[len(idx):] = True
                 rows["eps"] = rows["eps"]._replace(ctrl=rows["eps"].ctrl._replace(done=done))
             (new, tbuf), _, _ = sharded_call(
-                ("nav-seg", cfg, max_steps, seg_steps, layout, traces),
+                ("nav-seg", cfg, seg_steps, layout, traces),
                 lambda r, ws: seg(join_world(r, ws, layout), ctl.Route(*r["routes"]), Episode(*r["eps"])),
                 rows, world_shared, devices=devices, device_batch=group)
             new = Episode(*new)

@@ -115,7 +115,7 @@ def simplify(occ: np.ndarray, path: np.ndarray, tolerance: float, clearance: flo
     return np.asarray(out)
 
 
-def key_points(occ: np.ndarray, path: np.ndarray, clearance: float) -> np.ndarray:
+def sight_key_points(occ: np.ndarray, path: np.ndarray, clearance: float) -> np.ndarray:
     """The key points of a path (grid coords): from each kept vertex, the farthest later vertex
     that the straight segment reaches keeping ``clearance`` (cells) from the known map (the
     usual redundant-node removal); where no segment keeps it (a one-cell door), the next vertex."""
@@ -137,12 +137,12 @@ def route_from_path(grid_map: Any, path_grid: Any, *, tolerance_m: float = 0.0,
                     size: int | None = None, keypoint_clearance_m: float = 0.0) -> ctl.Route:
     """The controller's route of a global path in grid coordinates (module docstring);
     ``start_m`` (m) is prepended when given (a replan from the robot's position);
-    ``keypoint_clearance_m`` > 0 reduces the path to its :func:`key_points` first."""
+    ``keypoint_clearance_m`` > 0 reduces the path to its :func:`sight_key_points` first."""
     path = np.asarray(path_grid, float).reshape(-1, 2)
     if len(path) == 0:
         raise InputError("path", path.tolist(), "empty path")
     res = grid_map.resolution
-    path = key_points(grid_map.occupancy, path, keypoint_clearance_m / res)
+    path = sight_key_points(grid_map.occupancy, path, keypoint_clearance_m / res)
     path = simplify(grid_map.occupancy, path, tolerance_m / res, clearance_m / res)
     pts = grid_map.to_world(path)
     if start_m is not None:
