@@ -10,6 +10,7 @@ from ghho_jax.demo import prepare_out_dir, run_demo, write_json_atomic
 from ghho_jax.errors import InputError
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_demo_quick_writes_everything(tmp_path, capsys):
     from ghho_jax.sim import default_backend

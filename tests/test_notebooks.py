@@ -45,16 +45,19 @@ def _execute(name: str, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch)
     return elapsed
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_01_global_planning(tmp_path, monkeypatch):
     _execute("01_global_planning.ipynb", tmp_path, monkeypatch)
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_02_dwa(tmp_path, monkeypatch):
     _execute("02_dwa.ipynb", tmp_path, monkeypatch)
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_03_navigation(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")

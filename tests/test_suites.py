@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import json
 import tomllib
 from pathlib import Path
 
@@ -95,3 +96,20 @@ def test_readme_flag_needs_a_readme_in_the_working_directory(tmp_path, monkeypat
     global_tables.update_readme("new")
     assert (tmp_path / "README.md").read_text() == (f"a\n{global_tables.README_START}\nnew\n"
                                                     f"{global_tables.README_END}\nb\n")
+
+
+def test_failure_class_figure_of_batch_files(tmp_path):
+    from ghho_jax.errors import InputError
+    from ghho_jax.suites.nav_suites import main
+
+    runs = tmp_path / "nav"
+    runs.mkdir()
+    for planner, classes in (("dwa", {"reached": 1, "orbit": 2}), ("ghho-dwa", {"reached": 3})):
+        (runs / f"s__{planner}.json").write_text(json.dumps(
+            {"name": "s", "planner": planner, "profile": "qbot2e", "backend": "kinematic",
+             "summary": {"classes": classes}}))
+    png = tmp_path / "fig" / "classes.png"
+    assert main(["classes", str(runs), "--png", str(png)]) == 0
+    assert png.stat().st_size > 1000
+    with pytest.raises(InputError, match="no batch files"):
+        main(["classes", str(tmp_path / "fig"), "--png", str(png)])

@@ -4,6 +4,8 @@
         --n 1000 --seed0 10000 --planners ghho-dwa-replan ghho-dwa dwa --profile qbot2e
     python -m ghho_jax.suites.nav_suites named --seeds 100 --seed0 1000 --profile paper
     python -m ghho_jax.suites.nav_suites named --seeds 20 --backend native
+    python -m ghho_jax.suites.nav_suites table docs/results/nav --docs
+    python -m ghho_jax.suites.nav_suites classes docs/results/nav --png docs/results/nav_classes.png
 
 (``eval/nav_suites.py`` in the repository runs this module with the same arguments; ``ghho-dwa
 eval navigation|physics`` runs it with those of ``ghho_jax.cli.EVAL_SUITES``.) ``--maps`` takes
@@ -96,19 +98,7 @@ def tables(argv) -> int:
     ap.add_argument("dirs", nargs="+")
     ap.add_argument("--docs", action="store_true")
     args = ap.parse_args(argv)
-    payloads = []
-    for d in args.dirs:
-        folder = pathlib.Path(d)
-        if not folder.is_dir():
-            raise InputError("dir", d, "not a folder")
-        for f in sorted(folder.glob("*.json")):
-            p = json.loads(f.read_text())
-            if "summary" in p and "planner" in p:
-                p.setdefault("source", str(f))
-                payloads.append(p)
-    if not payloads:
-        raise InputError("dirs", args.dirs, "no batch files (*.json) in them")
-    payloads.sort(key=lambda p: (p["name"], p["profile"], p["backend"], p["planner"]))
+    payloads = _load(args.dirs)
     lines = [table(payloads), "",
              "Rows: " + "; ".join(sorted({f"`{p.get('command', '?')}`" for p in payloads}))]
     text = "\n".join(lines)
@@ -124,13 +114,72 @@ def tables(argv) -> int:
     return 0
 
 
+def _load(dirs) -> list[dict]:
+    payloads = []
+    for d in dirs:
+        folder = pathlib.Path(d)
+        if not folder.is_dir():
+            raise InputError("dir", d, "not a folder")
+        for f in sorted(folder.glob("*.json")):
+            p = json.loads(f.read_text())
+            if "summary" in p and "planner" in p:
+                p.setdefault("source", str(f))
+                payloads.append(p)
+    if not payloads:
+        raise InputError("dirs", list(dirs), "no batch files (*.json) in them")
+    payloads.sort(key=lambda p: (p["name"], p["profile"], p["backend"], p["planner"]))
+    return payloads
+
+
+def classes_figure(argv) -> int:
+    """``classes DIR [DIR ...] --png FILE``: one stacked bar per batch file, its episodes split by
+    failure class (:data:`ghho_jax.dwa.controller.FAILURES`), as a figure."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ghho_jax.dwa.controller import FAILURES
+
+    ap = argparse.ArgumentParser(prog="nav_suites classes")
+    ap.add_argument("dirs", nargs="+")
+    ap.add_argument("--png", required=True)
+    args = ap.parse_args(argv)
+    payloads = _load(args.dirs)
+    labels = [f"{p['name']} | {p['planner']} | {p['profile']}, {p['backend']}" for p in payloads]
+    fig, ax = plt.subplots(figsize=(11, 0.32 * len(payloads) + 1.6))
+    left = [0.0] * len(payloads)
+    colours = plt.get_cmap("tab10")
+    for k, cls in enumerate(FAILURES):
+        frac = []
+        for p in payloads:
+            n = max(sum(p["summary"]["classes"].values()), 1)
+            frac.append(p["summary"]["classes"].get(cls, 0) / n)
+        if any(frac):
+            ax.barh(labels, frac, left=left, color=colours(k), label=cls)
+            left = [a + b for a, b in zip(left, frac)]
+    ax.invert_yaxis()
+    ax.set_xlabel("fraction of the episodes")
+    ax.set_xlim(0, 1)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=5, fontsize=8)
+    ax.tick_params(axis="y", labelsize=7)
+    fig.tight_layout()
+    out = pathlib.Path(args.png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    print(out)
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["table"]:
         return tables(argv[1:])
+    if argv[:1] == ["classes"]:
+        return classes_figure(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("suite", choices=["random", "named", "table"],
-                    help="table DIR... [--docs]: the table of the batch files in the folders")
+    ap.add_argument("suite", choices=["random", "named", "table", "classes"],
+                    help="table DIR... [--docs]: the table of the batch files in the folders; "
+                         "classes DIR... --png FILE: their failure classes as a figure")
     ap.add_argument("--maps", nargs="+", default=["paper-50"], help="random: built-in names or map files")
     ap.add_argument("--n", type=int, default=100, help="random: scenarios per map")
     ap.add_argument("--seed0", type=int, default=10000, help="first scenario / GHHO seed")
