@@ -38,7 +38,7 @@ Planners defined here (named in :mod:`ghho_jax.registry`)
 * ``"ghho+"``: a named preset beyond the paper, **not** the paper's algorithm: GHHO, then an
   exact any-angle refinement (``refine``, :func:`ghho_jax.planners.encoding.refine`) of its 8
   best distinct final hawks and of the A* route (``refine_astar``), and the exact any-angle
-  search through the corners within ``refine_band`` (3) cells of them; host-side, the raw GHHO
+  search through the corners within ``refine_band`` (12) cells of them; host-side, the raw GHHO
   path is kept in ``extra["raw"]`` and the refinement time is added to ``time_s``. Any
   ``config`` key overrides the preset.
 """
@@ -55,7 +55,7 @@ def default_params():
 
 
 FAITHFUL = {"chaotic_init": True, "segmented": True, "mutation": True}
-IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 3.0}
+IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 12.0}
 
 
 def plan(grid_map, start, goal, *, seeds, config=None):
