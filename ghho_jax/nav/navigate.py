@@ -56,11 +56,14 @@ GLOBAL_ALGOS = {"hho": "hho", "ghho": "ghho", "ghho-dwa": "ghho", "ghho-dwa-repl
 #: :class:`ghho_jax.dwa.config.DWAConfig`).
 ROBOT_SAFETY = dict(safety_distance=0.05, admissible_omega=False, moving_reverse=True,
                     turn_speed_limit=True)
-#: The sector field's reach in navigation, per profile: ``sector_delta`` about 3.4 robot radii
+#: The sector field's reach of the faithful fusion ``ghho-dwa``, per profile: ``sector_delta``
+#: about 3.4 robot radii
 #: for both robots (the QBot 2e's own 0.6 m at 0.176 m; 1.0 m at the paper robot's 0.3 m). The
 #: bare ``paper`` DWA config keeps 4 m, which reproduces Figs. 6-7 (an open wall and a U); on the
 #: paper maps, where GHHO's routes pass ~0.45 m from known blocks through ~1 m gaps, 4 m made the
-#: gaps look closed and the robot swung into the open beside them (docs/design.md has the runs).
+#: gaps look closed and the robot swung into the open beside them. The practical mode keeps the
+#: profile's value: with 1.0 m the paper robot orbited the moving discs of ``dynamic-4``
+#: (docs/design.md has the runs).
 NAV_SECTOR = {"paper": dict(sector_delta=1.0), "qbot2e": {}}
 #: How the improved DWA reads the paper's "continuous obstacle" (Sec. 3.1.4) in every mode.
 CONTINUITY = dict(trap_full_fan=True, trap_ignore_border=True)
@@ -85,7 +88,7 @@ def controller_config(planner: str, profile: str = DEFAULT_PROFILE,
     check_planner(planner)
     variant = "traditional" if planner == "dwa" else "improved"
     extra = dict(ROBOT_SAFETY, **(CONTINUITY if variant == "improved" else {}),
-                 **NAV_SECTOR.get(profile, {}))
+                 **(NAV_SECTOR.get(profile, {}) if planner == "ghho-dwa" else {}))
     dwa = default_config(profile=profile, variant=variant, **extra)
     mode = {"dwa": ctl.goal_mode, "ghho-dwa": ctl.paper_mode,
             "ghho-dwa-replan": ctl.practical_mode}.get(planner, ctl.paper_mode)
