@@ -1,6 +1,8 @@
 """The named scenarios (Sec. 4.3-4.4), 20 global-planner seeds each, with the default robot
 (the paper's Table 9 profile): the practical mode ``ghho-dwa-replan`` arrives without an
-at-fault collision. One batch per map (the plans and the episodes batched)."""
+at-fault collision. One batch per map (the plans and the episodes batched). Every named
+obstacle now stands on both paper-50 corridors, so the practical mode meets and replans around
+them; the fixture takes longer than pytest's default 600 s limit."""
 from __future__ import annotations
 
 import collections
@@ -26,6 +28,7 @@ def named_run():
 
 
 @pytest.mark.suite
+@pytest.mark.timeout(2400)        # the first test builds the fixture: 160 episodes, ~10-15 min
 @pytest.mark.parametrize("name", scenario_names())
 def test_named_scenario_is_reached_on_20_seeds(named_run, name):
     eps = named_run[name]
