@@ -1,7 +1,7 @@
 """The named scenarios (Sec. 4.3-4.4), 20 global-planner seeds each, with the default robot
 (the paper's Table 9 profile): the practical mode ``ghho-dwa-replan`` arrives without an
 at-fault collision. One batch per map (the plans and the episodes batched). Every named
-obstacle now stands on both paper-50 corridors, so the practical mode meets and replans around
+obstacle stands on both paper-50 corridors, so the practical mode meets and replans around
 them; the fixture takes longer than pytest's default 600 s limit."""
 from __future__ import annotations
 
