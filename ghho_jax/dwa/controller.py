@@ -42,8 +42,8 @@ import numpy as np
 
 from ghho_jax.dwa.config import DWAConfig
 from ghho_jax.dwa.planner import dwa_step, line_of_sight
-from ghho_jax.dwa.world import World, moving_state, moving_distance_xy, sense, static_clearance_xy, \
-    visible_moving
+from ghho_jax.dwa.world import World, box_distance_xy, moving_state, moving_distance_xy, sense, \
+    static_clearance_xy, visible_moving
 from ghho_jax.errors import InputError, check_number
 
 TARGETINGS = ("keypoints", "path")
@@ -415,7 +415,6 @@ def _route_blocked(cfg: ControllerConfig, world: World, route: Route, s: Any, se
     n = 16
     sig = s + cfg.blocked_range * jnp.arange(n, dtype=jnp.float32) / (n - 1)
     pts = point_at(route, sig)
-    from ghho_jax.dwa.world import box_distance_xy
     d = box_distance_xy(pts[:, 0], pts[:, 1], world.boxes, sensed & world.box_valid)
     return jnp.any(d < cfg.dwa.radius)
 
@@ -555,7 +554,6 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
     v_cap = corner_cap(cfg, route, xy, k) if (cfg.corner_speed and cfg.targeting == "keypoints") \
         else None
     if cfg.trap_unknown_only:
-        from ghho_jax.dwa.world import box_distance_xy
         near = box_distance_xy(xy[0], xy[1], world.boxes, sensed & world.box_valid)
         trap_ok = near < d.trap_max_range
     else:
