@@ -335,6 +335,33 @@ def path_clearance(occupancy: np.ndarray, points: Any, *, chunk: int = 256) -> f
     return best
 
 
+def segments_clearance(occupancy: np.ndarray, a: Any, b: Any, *, limit: float | None = None,
+                       chunk: int = 64) -> np.ndarray:
+    """Exact clearance (cells) of each segment ``a[i]-b[i]`` ((S, 2) grid coords) from the blocked
+    set, as :func:`path_clearance` of each two-point path, for many segments in one NumPy pass.
+    With ``limit``, the squares farther than ``limit`` from the segments' bounding box are not
+    examined, so a segment clearer than ``limit`` may read as any value above it (``inf`` where
+    no square is near): exact wherever the answer is at most ``limit``."""
+    a = np.asarray(a, np.float64).reshape(-1, 2)
+    b = np.asarray(b, np.float64).reshape(-1, 2)
+    h, w = np.shape(occupancy)
+    out = np.full(len(a), np.inf)
+    pts = np.concatenate([a, b])
+    outside = ((a < 0.0).any(-1) | (a[:, 0] > w) | (a[:, 1] > h)
+               | (b < 0.0).any(-1) | (b[:, 0] > w) | (b[:, 1] > h))
+    squares = _blocked_squares(occupancy)
+    if limit is not None and len(pts):
+        lo, hi = pts.min(0), pts.max(0)
+        gap = np.maximum(np.maximum(squares - hi, lo - (squares + 1.0)), 0.0)
+        squares = squares[np.hypot(gap[:, 0], gap[:, 1]) <= limit + 1e-6]
+    if len(squares):
+        for s in range(0, len(a), chunk):
+            d = segment_square_distance(a[s:s + chunk, None, :], b[s:s + chunk, None, :],
+                                        squares[None, :, :])
+            out[s:s + chunk] = d.min(-1)
+    return np.where(outside, 0.0, out)
+
+
 def inflate_occupancy(occupancy: np.ndarray, radius: float) -> np.ndarray:
     """Block every cell whose centre lies closer than ``radius`` (cells) to a blocked square or to the
     map's outside. Exact: a binary dilation with the footprint of centre-to-square distances."""

@@ -230,6 +230,26 @@ def test_key_points_keep_the_vertices_a_straight_segment_cannot_skip():
     np.testing.assert_allclose(key_points(occ, path, 0.0), path)                # off: unchanged
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_key_points_equal_the_one_segment_at_a_time_search(seed):
+    """The batched search picks what testing one segment at a time, farthest first, picks."""
+    from ghho_jax.geometry import path_clearance
+    from ghho_jax.nav.setup import sight_key_points
+
+    rng = np.random.default_rng(seed)
+    occ = rng.random((20, 30)) < 0.2
+    path = np.cumsum(rng.normal(0.0, 1.0, (80, 2)), 0) % [30, 20]   # > 32 candidates per vertex
+    c = 0.4
+    out, i = [path[0]], 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and path_clearance(occ, path[[i, j]]) < c - 1e-9:
+            j -= 1
+        out.append(path[j])
+        i = j
+    np.testing.assert_array_equal(sight_key_points(occ, path, c), np.asarray(out))
+
+
 def test_corner_speed_is_the_turn_arc_speed_at_the_key_point_and_braking_room_before_it():
     cfg = ctl.paper_mode(default_config("paper"))
     d = cfg.dwa

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from ghho_jax.geometry import (GridIndex, clearance_field, inflate_occupancy, path_clearance,
-                               polyline_free, sample_field, segment_free)
+                               polyline_free, sample_field, segment_free, segments_clearance)
 
 SETTINGS = settings(max_examples=300, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -467,6 +467,26 @@ def test_path_clearance_hand_cases():
     assert path_clearance(occ, [[2.5, 0.5], [2.5, -0.5]]) == 0.0
     assert path_clearance(occ, [[-3.0, 2.5]]) == 0.0
     assert path_clearance(occ, [[2.5, 8.0], [2.5, 9.0]]) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_segments_clearance_is_path_clearance_of_each_segment(seed):
+    """Many segments at once equal one :func:`path_clearance` call per segment: exactly without
+    ``limit``; with it, exactly wherever the clearance is at most the limit, and above it elsewhere."""
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(4, 20, 2)
+    occ = rng.random((h, w)) < 0.25
+    a = rng.random((50, 2)) * [w + 1, h + 1] - 0.5          # some ends outside the map
+    b = rng.random((50, 2)) * [w + 1, h + 1] - 0.5
+    if seed % 2:
+        a, b = np.round(a * 2) / 2, np.round(b * 2) / 2      # on cell edges and corners
+    exact = np.array([path_clearance(occ, np.stack([p, q])) for p, q in zip(a, b)])
+    np.testing.assert_array_equal(segments_clearance(occ, a, b), exact)
+    limit = 0.6
+    got = segments_clearance(occ, a, b, limit=limit)
+    near = exact <= limit
+    np.testing.assert_array_equal(got[near], exact[near])
+    assert (got[~near] > limit).all()
 
 
 # =========================================================================== inflate_occupancy

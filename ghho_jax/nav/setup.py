@@ -83,9 +83,9 @@ def start_pose(scenario: Any, toward: np.ndarray | None = None) -> np.ndarray:
 def _segment_clear(occ: np.ndarray, a: np.ndarray, b: np.ndarray, clearance: float) -> bool:
     """Exact: the segment a-b (grid coords) keeps ``clearance`` (cells) from every blocked
     square and the map outside."""
-    from ghho_jax.geometry import path_clearance
+    from ghho_jax.geometry import segments_clearance
 
-    return path_clearance(occ, np.stack([a, b])) >= clearance - 1e-9
+    return bool(segments_clearance(occ, a, b, limit=clearance)[0] >= clearance - 1e-9)
 
 
 def simplify(occ: np.ndarray, path: np.ndarray, tolerance: float, clearance: float) -> np.ndarray:
@@ -118,15 +118,24 @@ def simplify(occ: np.ndarray, path: np.ndarray, tolerance: float, clearance: flo
 def sight_key_points(occ: np.ndarray, path: np.ndarray, clearance: float) -> np.ndarray:
     """The key points of a path (grid coords): from each kept vertex, the farthest later vertex
     that the straight segment reaches keeping ``clearance`` (cells) from the known map (the
-    usual redundant-node removal); where no segment keeps it (a one-cell door), the next vertex."""
+    usual redundant-node removal); where no segment keeps it (a one-cell door), the next vertex.
+    The candidates are tested farthest first, 32 at a time
+    (:func:`ghho_jax.geometry.segments_clearance`)."""
+    from ghho_jax.geometry import segments_clearance
+
     path = np.asarray(path, float)
     if len(path) < 3 or clearance <= 0:
         return path
-    out, i = [path[0]], 0
-    while i < len(path) - 1:
-        j = len(path) - 1
-        while j > i + 1 and not _segment_clear(occ, path[i], path[j], clearance):
-            j -= 1
+    out, i, n = [path[0]], 0, len(path)
+    while i < n - 1:
+        j = i + 1
+        for hi in range(n - 1, i + 1, -32):            # j = hi, hi - 1, ..., > i + 1
+            js = np.arange(hi, max(i + 1, hi - 32), -1)
+            free = segments_clearance(occ, np.broadcast_to(path[i], (len(js), 2)), path[js],
+                                      limit=clearance) >= clearance - 1e-9
+            if free.any():
+                j = int(js[np.argmax(free)])
+                break
         out.append(path[j])
         i = j
     return np.asarray(out)
