@@ -73,7 +73,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ghho_jax.errors import InputError
-from ghho_jax.geometry import GridIndex, path_clearance, polyline_free, segment_free
+from ghho_jax.geometry import (GridIndex, path_clearance, polyline_free, segment_free,
+                               segments_clearance)
 from ghho_jax.planners import rng
 from ghho_jax.reference import columns as cols
 
@@ -750,7 +751,7 @@ def _visible(occupancy, index, a, b, clearance):
     """Exact: segments a[i] -> b[i] free (clearance 0) or with clearance >= ``clearance``."""
     if clearance <= 0:
         return segment_free(index, a, b)
-    return np.array([path_clearance(occupancy, np.stack([p, q])) >= clearance for p, q in zip(a, b)])
+    return segments_clearance(occupancy, a, b, limit=clearance) >= clearance
 
 
 def shortcut(index: GridIndex, path: np.ndarray, occupancy: np.ndarray | None = None,
