@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/ghho-dwa demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q --durations=20 -m "not suite and not e2e"
+	$(BIN)/python -m pytest -n 2 -q --durations=20 -m "not suite and not e2e and not slow"
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q --durations=20

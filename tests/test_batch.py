@@ -51,6 +51,7 @@ def test_sharded_equals_single_device_with_padding(tmp_path):
     assert out == {"2": True, "3": True, "4": True, "alone": True, "shape": [11, 11, 3]}
 
 
+@pytest.mark.slow
 def test_killed_study_resumes_to_identical_file(tmp_path):
     common = """
         import json

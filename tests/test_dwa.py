@@ -183,6 +183,7 @@ def test_step_eq19_rejects_fast_samples_near_a_wall():
     assert float(v) < 1.2 or bool(info.no_admissible)                # it must brake
 
 
+@pytest.mark.slow
 def test_step_is_vmappable_and_recording_is_static():
     cfg = default_config(n_v=20, n_w=20)
     w = fig6_world()
@@ -240,6 +241,7 @@ def test_fig6_wall_ahead_improved_turns_earlier_and_gentler(cfgs):
     assert pi < pt - math.radians(1.0)
 
 
+@pytest.mark.slow
 def test_fig7_u_trap(cfgs):
     w = fig7_world()
     start, goal = [12.0, CY + 0.5, 0.0], [42.0, CY + 0.5]
@@ -250,6 +252,7 @@ def test_fig7_u_trap(cfgs):
     assert mi["dynamic_weighting_steps"] > 0
 
 
+@pytest.mark.slow
 def test_target_attraction_avoids_the_detour(cfgs):
     occ = empty()
     occ[24, 5:45] = True               # a long wall ahead of the robot, the goal off to the right
@@ -294,6 +297,7 @@ def test_known_clearance_quad_lookup_equals_sample_field():
     np.testing.assert_array_equal(np.asarray(got2).reshape(-1), got)
 
 
+@pytest.mark.slow
 def test_robot_at_the_admissibility_edge_can_still_turn_away():
     """Eq. (19)'s omega bound let a robot ~1 mm from the admissibility boundary turn at only
     |w| <= sqrt(2 dist b_w) (0.07 rad/s): wedged beside a wall it stalled for good.
@@ -358,6 +362,7 @@ def test_reversed_prediction_of_a_disc_that_turns_back():
     assert n_rev < n_fwd
 
 
+@pytest.mark.slow
 def test_line_of_sight_keeps_the_radius_along_the_segment():
     """Sec. 3.1.5's test: a segment passing 0.45 m below a block is clear for a 0.3 m robot and not
     for a 0.5 m one (the 1-Lipschitz bound between consecutive samples); one through the block is

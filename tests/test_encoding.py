@@ -216,6 +216,7 @@ def test_repair_many_equals_repair_of_every_row():
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=f"slots={slots}")
 
 
+@pytest.mark.slow
 def test_waypoints_encoding_and_shortcut():
     rows = ["........",
             ".######.",

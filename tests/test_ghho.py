@@ -79,6 +79,7 @@ def test_ghho_solves_small_map(ghho_runs):
         assert polyline_free(idx, np.asarray(sc["path"]))
 
 
+@pytest.mark.slow
 def test_ghho_on_a_movingai_scenario_uses_the_column_encoding():
     """A start/goal pair not in the first/last column: the generalised column encoding (slices
     along the dominant axis), no fall-back to an A* route."""
@@ -116,7 +117,6 @@ def test_faithful_ghho_is_fed_no_exact_planner(monkeypatch):
         planning.get_planner("ghho+")(MAP, (1, 2), (8, 7), seeds=[0], config=CFG)
 
 
-@pytest.mark.slow
 def test_faithful_mutation_leaves_only_feasible_hawks():
     """Every hawk of the initial population and of the final one is collision-free on paper-40
     (mutation, then the discard of moves it could not fix). The check can fail: without the
@@ -143,6 +143,7 @@ def test_faithful_mutation_leaves_only_feasible_hawks():
     assert (out.final_fit >= float(prob_np.penalty)).any()
 
 
+@pytest.mark.slow
 def test_clearance_option_for_ghho_and_hho():
     from ghho_jax.geometry import path_clearance
 

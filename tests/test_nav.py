@@ -68,6 +68,7 @@ def test_no_way_left_when_the_only_door_is_closed():
     assert e["failure"] == "no way left" and e["way"] is False and not e["reached"]
 
 
+@pytest.mark.slow
 def test_results_only_run_equals_the_traced_run_and_a_batch_equals_its_episodes():
     sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]],
                moving=[[40, 5, 40, 35, 0.3, 0.25, 0.0]])

@@ -13,7 +13,6 @@ from ghho_jax.nav.navigate import navigate  # noqa: E402
 from ghho_jax.scenarios import get_scenario  # noqa: E402
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", ["unknown-1", "dynamic-1"])
 def test_native_physics_arrives_like_the_kinematic_runner(name):
     sc = get_scenario(name)

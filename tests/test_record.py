@@ -258,6 +258,7 @@ def test_replay_reproduces_the_kinematic_episode(kinematic_run):
     assert rep.sector.shape == (n + 1, 3)
 
 
+@pytest.mark.slow
 def test_replay_thinning_and_every(kinematic_run):
     from ghho_jax.nav import replay
 
@@ -295,6 +296,7 @@ def test_recording_carries_candidates(kinematic_run, tmp_path):
     assert plain.candidates is None and plain.sector is None and not plain.cost_terms
 
 
+@pytest.mark.slow
 def test_cli_navigate_record_has_candidates(tmp_path):
     from ghho_jax.cli import main
 

@@ -160,6 +160,7 @@ def test_eval_bad_devices_is_one_line_error(capsys):
     assert err.count("\n") == 1 and err.startswith("error:") and "--devices" in err
 
 
+@pytest.mark.slow
 def test_eval_scripts_pass_devices_to_the_planners(capsys):
     g = _load_script("global_tables.py")
     calls = []
