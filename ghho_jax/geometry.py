@@ -325,20 +325,14 @@ def path_clearance(occupancy: np.ndarray, points: Any, *, chunk: int = 256) -> f
         raise InputError("points", pts.shape, "path has no points")
     a = pts[:-1] if len(pts) > 1 else pts
     b = pts[1:] if len(pts) > 1 else pts
-    h, w = np.shape(occupancy)
-    if np.any(pts < 0.0) or np.any(pts[:, 0] > w) or np.any(pts[:, 1] > h):
-        return 0.0     # touches the outside (the ring of squares below only covers one cell)
-    squares = _blocked_squares(occupancy)
-    best = np.inf
-    for s in range(0, len(a), chunk):
-        best = min(best, float(_segment_square_distance(a[s:s + chunk], b[s:s + chunk], squares).min()))
-    return best
+    return float(segments_clearance(occupancy, a, b, chunk=chunk).min())
 
 
 def segments_clearance(occupancy: np.ndarray, a: Any, b: Any, *, limit: float | None = None,
                        chunk: int = 64) -> np.ndarray:
     """Exact clearance (cells) of each segment ``a[i]-b[i]`` ((S, 2) grid coords) from the blocked
-    set, as :func:`path_clearance` of each two-point path, for many segments in one NumPy pass.
+    set (squares and the map's outside) for many segments in one NumPy pass; :func:`path_clearance`
+    is its minimum over a polyline's segments.
     With ``limit``, the squares farther than ``limit`` from the segments' bounding box are not
     examined, so a segment clearer than ``limit`` may read as any value above it (``inf`` where
     no square is near): exact wherever the answer is at most ``limit``."""
