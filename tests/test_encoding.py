@@ -107,24 +107,28 @@ def test_auto_falls_back_to_waypoints_column_does_not():
 
 # --------------------------------------------------------------------------- bit-word row sets
 def test_bit_words_and_picks_match_brute_force():
+    # jitted: op-by-op dispatch of the bit tricks took seconds per case
+    bit_rows = jax.jit(enc.bit_rows, static_argnums=1)
+    pick_random, pick_nearest, bit_test = (jax.jit(f) for f in
+                                           (enc.pick_random, enc.pick_nearest, enc.bit_test))
     r = np.random.default_rng(0)
     for h in (5, 32, 40, 70):
         b = r.random((600, h)) < r.random((600, 1))
         w = jnp.asarray(enc.pack_bits(b))
-        np.testing.assert_array_equal(np.asarray(enc.bit_rows(w, h)), b)
-        row, has = (np.asarray(v) for v in enc.pick_random(w, rng.stream(jax.random.key(0))))
+        np.testing.assert_array_equal(np.asarray(bit_rows(w, h)), b)
+        row, has = (np.asarray(v) for v in pick_random(w, rng.stream(jax.random.key(0))))
         np.testing.assert_array_equal(has, b.any(1))
         assert b[np.arange(600), np.minimum(row, h - 1)][has].all()
         t = r.uniform(-2, h + 2, 600)
-        row, _ = enc.pick_nearest(w, jnp.asarray(t, jnp.float32))
+        row = np.asarray(pick_nearest(w, jnp.asarray(t, jnp.float32))[0])
         for i in np.nonzero(b.any(1))[0]:
             assert abs(abs(int(row[i]) - t[i]) - np.abs(np.nonzero(b[i])[0] - t[i]).min()) < 1e-4
         probe = r.integers(0, h, 600)
-        np.testing.assert_array_equal(np.asarray(enc.bit_test(w, jnp.asarray(probe))),
+        np.testing.assert_array_equal(np.asarray(bit_test(w, jnp.asarray(probe))),
                                       b[np.arange(600), probe])
     every3 = np.zeros((30000, 40), bool)
     every3[:, ::3] = True
-    row, _ = enc.pick_random(jnp.asarray(enc.pack_bits(every3)), rng.stream(jax.random.key(1)))
+    row, _ = pick_random(jnp.asarray(enc.pack_bits(every3)), rng.stream(jax.random.key(1)))
     counts = np.bincount(np.asarray(row), minlength=40)[::3]      # uniform over the 14 set rows
     assert counts.min() > 0.85 * 30000 / 14 and counts.max() < 1.15 * 30000 / 14
 

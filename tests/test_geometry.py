@@ -264,12 +264,16 @@ def _occ(h, w, cells):
     return occ
 
 
+# jitted (one compile per map shape): op-by-op dispatch of the same code took seconds per case
+_jax_segment_free = jax.jit(lambda i, p, q: segment_free(i, p, q, xp=jnp))
+
+
 def _free(occ, a, b):
     """numpy float64 answer, checked against the jax float32 one and the oracle on quarter lattice."""
     idx = GridIndex.build(occ)
     got = bool(segment_free(idx, np.array(a, float), np.array(b, float)))
-    jgot = bool(segment_free(idx.to_jax(), jnp.array(a, jnp.float32), jnp.array(b, jnp.float32),
-                             xp=jnp))
+    jgot = bool(_jax_segment_free(idx.to_jax(), jnp.array(a, jnp.float32),
+                                  jnp.array(b, jnp.float32)))
     assert got == jgot, (a, b)
     qa = tuple(int(round(4 * v)) for v in a)
     qb = tuple(int(round(4 * v)) for v in b)

@@ -211,9 +211,10 @@ def with_overrides(config: ControllerConfig, **overrides: Any) -> ControllerConf
 
 def paper_mode(dwa: DWAConfig) -> ControllerConfig:
     """The paper's GHHO-DWA (Sec. 3.2): the key points of the global path (``key_points``) as
-    subgoals, no recovery, no replanning."""
+    subgoals, no recovery, no replanning; the dynamic weighting acts near sensed unknown boxes
+    only (``trap_unknown_only``: the route already passes the known walls, docs/design.md)."""
     return ControllerConfig(dwa=dwa, targeting="keypoints", key_points=True, recover=False,
-                            replan=False).validate()
+                            replan=False, trap_unknown_only=True).validate()
 
 
 def practical_mode(dwa: DWAConfig) -> ControllerConfig:

@@ -6,6 +6,7 @@
     python -m ghho_jax.suites.nav_suites named --seeds 20 --backend native
     python -m ghho_jax.suites.nav_suites table docs/results/nav --docs
     python -m ghho_jax.suites.nav_suites classes docs/results/nav --png docs/results/nav_classes.png
+    python -m ghho_jax.suites.nav_suites merge results/nav results/c1000 results/c1025 ...
 
 (``eval/nav_suites.py`` in the repository runs this module with the same arguments; ``ghho-dwa
 eval navigation|physics`` runs it with those of ``ghho_jax.cli.EVAL_SUITES``.) ``--maps`` takes
@@ -17,6 +18,8 @@ optimum's length / v_max, the optimum keeping the robot radius), the summary (ra
 intervals; scenarios whose unknown boxes leave no way are counted apart), the scenarios that
 could not be made, the config, the seeds and the package versions. A batch whose file exists is
 not run again (delete it to rerun). The table printed at the end is ``docs``-ready markdown.
+``merge OUT DIR...`` joins the files of one batch run in chunks of seeds (``--seed0``/``--seeds``
+or ``--n`` per chunk, each chunk in its own folder) into one file per batch in ``OUT``.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ import argparse
 import json
 import os
 import pathlib
+import shlex
 import sys
 import time
 
@@ -67,8 +71,14 @@ def table(payloads: list[dict]) -> str:
     lines = ["| suite | planner | robot, backend | reached | at-fault collisions | no way "
              "| failure classes | median time / optimum | gap median / p1 (m) | wall s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    machines: list[str] = []
     for p in payloads:
         s = p["summary"]
+        mark = ""
+        if p.get("machine"):
+            if p["machine"] not in machines:
+                machines.append(p["machine"])
+            mark = " " + "‡" * (machines.index(p["machine"]) + 1)
         lo, hi = s["reached_ci95"]
         tto = (s.get("time_over_optimum") or {}).get("median")
         gap = s.get("gap") or {}
@@ -79,10 +89,12 @@ def table(payloads: list[dict]) -> str:
             f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] | "
             f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%) | {s['no_way_scenarios']} | "
             f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
-            f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f} |"
+            f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f}{mark} |"
             if tto is not None else
             f"{who}| {s['reached']}/{s['rated']} | {s['collision']} | "
-            f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f} |")
+            f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f}{mark} |")
+    lines += [""] + [f"{'‡' * (i + 1)} wall time on: {m}" for i, m in enumerate(machines)] \
+        if machines else []
     return "\n".join(lines)
 
 
@@ -91,16 +103,23 @@ MARKERS = {"README.md": ("<!-- nav-table:start (eval/nav_suites.py) -->", "<!-- 
 
 
 def tables(argv) -> int:
-    """``table DIR [DIR ...] [--docs]``: the table of every batch file in the folders (sorted by
-    suite, then planner); ``--docs`` also writes it between the markers of README.md and
-    docs/benchmarks.md (run from the repository root)."""
+    """``table DIR [DIR ...] [--docs] [--by-folder]``: the table of every batch file in the
+    folders (sorted by suite, then planner); ``--docs`` also writes it between the markers of
+    README.md and docs/benchmarks.md (run from the repository root); ``--by-folder`` names each
+    row's folder (one folder per setting compared)."""
     ap = argparse.ArgumentParser(prog="nav_suites table")
     ap.add_argument("dirs", nargs="+")
     ap.add_argument("--docs", action="store_true")
+    ap.add_argument("--by-folder", action="store_true",
+                    help="prefix each suite with its folder's name (comparing settings)")
     args = ap.parse_args(argv)
     payloads = _load(args.dirs)
+    if args.by_folder:
+        payloads = [dict(p, name=f"{pathlib.Path(p['source']).parent.name}: {p['name']}")
+                    for p in payloads]
+        payloads.sort(key=lambda p: (p["profile"], p["name"].split(": ")[1], p["name"]))
     lines = [table(payloads), "",
-             "Rows: " + "; ".join(sorted({f"`{p.get('command', '?')}`" for p in payloads}))]
+             "Rows: " + "; ".join(f"`{c}`" for c in _commands(payloads))]
     text = "\n".join(lines)
     print(text)
     if args.docs:
@@ -114,7 +133,30 @@ def tables(argv) -> int:
     return 0
 
 
-def _load(dirs) -> list[dict]:
+def _commands(payloads: list[dict]) -> list[str]:
+    """The batch files' commands, those that differ only in ``--scenarios`` joined into one."""
+    groups: dict[tuple, list[str]] = {}
+    for p in payloads:
+        try:
+            toks = shlex.split(p.get("command") or "?")
+        except ValueError:
+            toks = [p.get("command") or "?"]
+        names, rest, i = [], [], 0
+        while i < len(toks):
+            if toks[i] == "--scenarios":
+                i += 1
+                while i < len(toks) and not toks[i].startswith("--"):
+                    names.append(toks[i])
+                    i += 1
+                continue
+            rest.append(toks[i])
+            i += 1
+        got = groups.setdefault(tuple(rest), [])
+        got += [n for n in names if n not in got]
+    return sorted(shlex.join(list(k) + (["--scenarios", *v] if v else [])) for k, v in groups.items())
+
+
+def _load(dirs, sort: bool = True) -> list[dict]:
     payloads = []
     for d in dirs:
         folder = pathlib.Path(d)
@@ -127,8 +169,59 @@ def _load(dirs) -> list[dict]:
                 payloads.append(p)
     if not payloads:
         raise InputError("dirs", list(dirs), "no batch files (*.json) in them")
-    payloads.sort(key=lambda p: (p["name"], p["profile"], p["backend"], p["planner"]))
+    if sort:
+        payloads.sort(key=lambda p: (p["name"], p["profile"], p["backend"], p["planner"]))
     return payloads
+
+
+def _whole_command(cmd: str, seeds: list[int], out: str) -> str:
+    """The one command equivalent to the chunks (episodes do not depend on the batch): the first
+    chunk's, with the whole seed range and the merged folder."""
+    import re
+
+    lo, n = min(seeds), max(seeds) - min(seeds) + 1
+    if "--seeds " in cmd:
+        cmd = re.sub(r"--seeds \d+", f"--seeds {n}", cmd)
+    if re.search(r"--n \d+", cmd):
+        cmd = re.sub(r"--n \d+", f"--n {n}", cmd)
+    cmd = re.sub(r"--seed0 \d+", f"--seed0 {lo}", cmd)
+    return re.sub(r"--out \S+", f"--out {out}", cmd)
+
+
+def merge(argv) -> int:
+    """``merge OUT DIR [DIR ...]``: the batch files of the same (suite, planner, robot, backend)
+    in the folders, run as chunks of seeds, joined into one file each in ``OUT``: episodes and
+    seeds concatenated (in folder order), the summary recomputed from the joined rows, wall
+    times summed, the chunks' commands kept. A seed that occurs in two chunks is an error."""
+    from ghho_jax.nav.stats import summarise
+
+    ap = argparse.ArgumentParser(prog="nav_suites merge")
+    ap.add_argument("out")
+    ap.add_argument("dirs", nargs="+")
+    ap.add_argument("--machine", default=None, help="where the chunks ran (kept in the file)")
+    args = ap.parse_args(argv)
+    groups: dict[str, list[dict]] = {}
+    for p in _load(args.dirs, sort=False):
+        tag = f"{p['name']}__{p['planner']}__{p['profile']}__{p['backend']}".replace("/", "_")
+        groups.setdefault(tag, []).append(p)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for tag, parts in groups.items():
+        seeds = [s for p in parts for s in p["seeds"]]
+        if len(set(seeds)) != len(seeds):
+            raise InputError("dirs", list(args.dirs), f"{tag}: a seed occurs in two chunks")
+        rows = [r for p in parts for r in p["episodes"]]
+        merged = {**parts[0], "seeds": seeds, "episodes": rows, "summary": summarise(rows),
+                  "wall_s": sum(p["wall_s"] for p in parts),
+                  "scenarios_not_made": [f for p in parts for f in p.get("scenarios_not_made", [])],
+                  "command": _whole_command(parts[0].get("command", "?"), seeds, args.out),
+                  "chunk_commands": [p.get("command", "?") for p in parts]}
+        if args.machine:
+            merged["machine"] = args.machine
+        merged.pop("source", None)
+        _write(out / f"{tag}.json", merged)
+        print(f"{tag}: {len(parts)} chunks, {len(rows)} episodes")
+    return 0
 
 
 def classes_figure(argv) -> int:
@@ -176,10 +269,13 @@ def main(argv=None) -> int:
         return tables(argv[1:])
     if argv[:1] == ["classes"]:
         return classes_figure(argv[1:])
+    if argv[:1] == ["merge"]:
+        return merge(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("suite", choices=["random", "named", "table", "classes"],
+    ap.add_argument("suite", choices=["random", "named", "table", "classes", "merge"],
                     help="table DIR... [--docs]: the table of the batch files in the folders; "
-                         "classes DIR... --png FILE: their failure classes as a figure")
+                         "classes DIR... --png FILE: their failure classes as a figure; "
+                         "merge OUT DIR...: chunks of one batch joined")
     ap.add_argument("--maps", nargs="+", default=["paper-50"], help="random: built-in names or map files")
     ap.add_argument("--n", type=int, default=100, help="random: scenarios per map")
     ap.add_argument("--seed0", type=int, default=10000, help="first scenario / GHHO seed")
@@ -196,8 +292,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/nav")
     args = ap.parse_args(argv)
     # the command that reproduces the batch files: the script's own when run as one
-    args.command = " ".join(sys.argv if argv is None else ["python -m ghho_jax.suites.nav_suites",
-                                                           *argv])
+    args.command = (shlex.join(sys.argv) if argv is None else
+                    "python -m ghho_jax.suites.nav_suites " + shlex.join(argv))
     from ghho_jax.compile_cache import enable
     from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
