@@ -17,8 +17,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/ghho-dwa demo
 
+# make test compiles XLA's CPU kernels at LLVM level 0 (tests/conftest.py); test-all keeps level 1,
+# which the bit-identity checks among the slow tests need
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q --durations=20 -m "not suite and not e2e and not slow"
+	GHHO_JAX_TEST_XLA_OPT=0 $(BIN)/python -m pytest -n 2 -q --durations=20 -m "not suite and not e2e and not slow"
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q --durations=20
