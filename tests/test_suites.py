@@ -113,3 +113,38 @@ def test_failure_class_figure_of_batch_files(tmp_path):
     assert png.stat().st_size > 1000
     with pytest.raises(InputError, match="no batch files"):
         main(["classes", str(tmp_path / "fig"), "--png", str(png)])
+
+
+def test_merge_joins_chunks_of_seeds_and_counts_distinct_episodes(tmp_path, capsys):
+    """Chunks of one batch merge into one file whose summary is recomputed from the joined rows;
+    the table says how many of the episodes differ (a deterministic plan repeats one)."""
+    from ghho_jax.errors import InputError
+    from ghho_jax.nav.stats import summarise
+    from ghho_jax.suites.nav_suites import main
+
+    def row(seed, reached, length):
+        return {"seed": seed, "reached": reached, "collision": False, "way": True, "steps": 10,
+                "replans": 0, "length": length, "time_s": 1.0 if reached else None, "gap": 0.1,
+                "failure": "reached" if reached else "orbit"}
+
+    chunks = {"c0": [row(0, True, 5.0), row(1, True, 5.0)], "c2": [row(2, False, 7.0)]}
+    for folder, rows in chunks.items():
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "s__ghho-dwa__paper__kinematic.json").write_text(json.dumps(
+            {"name": "s", "planner": "ghho-dwa", "profile": "paper", "backend": "kinematic",
+             "seeds": [r["seed"] for r in rows], "episodes": rows, "summary": summarise(rows),
+             "wall_s": 2.0, "command": f"nav_suites named --seeds {len(rows)} --seed0 "
+                                       f"{rows[0]['seed']} --out {folder}"}))
+    out = tmp_path / "all"
+    assert main(["merge", str(out), str(tmp_path / "c0"), str(tmp_path / "c2")]) == 0
+    merged = json.loads((out / "s__ghho-dwa__paper__kinematic.json").read_text())
+    assert merged["seeds"] == [0, 1, 2] and merged["wall_s"] == 4.0
+    assert merged["summary"]["reached"] == 2 and merged["summary"]["rated"] == 3
+    assert merged["summary"]["distinct_episodes"] == 2
+    assert "--seeds 3 --seed0 0" in merged["command"] and len(merged["chunk_commands"]) == 2
+    capsys.readouterr()
+    assert main(["table", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "2/3 (2 distinct)" in text
+    with pytest.raises(InputError, match="two chunks"):
+        main(["merge", str(tmp_path / "again"), str(tmp_path / "c0"), str(tmp_path / "c0")])

@@ -37,11 +37,19 @@ def mean_interval(values: Sequence[float | None]) -> dict[str, Any]:
     return out
 
 
+def distinct_episodes(rows: list[dict[str, Any]]) -> int:
+    """The number of different episodes among ``rows`` (class, steps, replans, length in mm)."""
+    return len({(r.get("failure"), r.get("steps"), r.get("replans"),
+                 None if r.get("length") is None else round(float(r["length"]), 3)) for r in rows})
+
+
 def summarise(rows: list[dict[str, Any]], *, exclude_no_way: bool = True) -> dict[str, Any]:
     """Rates (with Wilson intervals) over the episodes that have a way to the goal (the
     scenarios whose unknown boxes close every way, ``row["way"] is False``, are counted apart),
-    failure classes, means of time, length and clearance over the reached ones, and the gap
-    beyond the radius (median, 1st percentile) over all episodes."""
+    failure classes, means of time, length and clearance over the reached ones, the gap
+    beyond the radius (median, 1st percentile) over all episodes, and ``distinct_episodes``:
+    how many rated episodes differ (in class, steps, replans or length to the mm). A named
+    scenario run with a deterministic global planner repeats one episode for every seed."""
     rated = [r for r in rows if not (exclude_no_way and r.get("way") is False)]
     n = len(rated)
     out: dict[str, Any] = {"episodes": len(rows), "rated": n,
@@ -51,6 +59,7 @@ def summarise(rows: list[dict[str, Any]], *, exclude_no_way: bool = True) -> dic
         out[key] = k
         out[f"{key}_rate"] = k / n if n else None
         out[f"{key}_ci95"] = list(wilson_interval(k, n))
+    out["distinct_episodes"] = distinct_episodes(rated)
     cls = collections.Counter(r["failure"] for r in rated)
     out["classes"] = {c: cls.get(c, 0) for c in FAILURES if cls.get(c, 0)}
     reached = [r for r in rated if r["reached"]]

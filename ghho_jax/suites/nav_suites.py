@@ -68,6 +68,8 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
 
 
 def table(payloads: list[dict]) -> str:
+    from ghho_jax.nav.stats import distinct_episodes
+
     lines = ["| suite | planner | robot, backend | reached | at-fault collisions | no way "
              "| failure classes | median time / optimum | gap median / p1 (m) | wall s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -80,18 +82,23 @@ def table(payloads: list[dict]) -> str:
                 machines.append(p["machine"])
             mark = " " + "‡" * (machines.index(p["machine"]) + 1)
         lo, hi = s["reached_ci95"]
+        distinct = s.get("distinct_episodes")
+        if distinct is None:
+            distinct = distinct_episodes([e for e in p.get("episodes", [])
+                                          if not e.get("way") is False])
+        same = f" ({distinct} distinct)" if distinct < s["rated"] else ""
         tto = (s.get("time_over_optimum") or {}).get("median")
         gap = s.get("gap") or {}
         classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
         who = f"| {p['name']} | {p['planner']} | {p.get('profile')}, {p.get('backend')} "
         lines.append(
             f"{who}| {s['reached']}/{s['rated']} = "
-            f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] | "
+            f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]{same} | "
             f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%) | {s['no_way_scenarios']} | "
             f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
             f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f}{mark} |"
             if tto is not None else
-            f"{who}| {s['reached']}/{s['rated']} | {s['collision']} | "
+            f"{who}| {s['reached']}/{s['rated']}{same} | {s['collision']} | "
             f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f}{mark} |")
     lines += [""] + [f"{'‡' * (i + 1)} wall time on: {m}" for i, m in enumerate(machines)] \
         if machines else []
