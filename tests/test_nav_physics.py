@@ -1,7 +1,6 @@
 """The physics backends run the same controller as the kinematic runner: on two scenarios the
 native MuJoCo episodes arrive as the kinematic ones do, without contact, and the replay of a
-physics episode reproduces the commands it sent. The two (dynamic-1, dynamic-3: two unknown boxes
-and two moving discs each) have the same shapes, so the second reuses the first's programs."""
+physics episode reproduces the commands it sent."""
 from __future__ import annotations
 
 import numpy as np
@@ -14,7 +13,7 @@ from ghho_jax.nav.navigate import navigate  # noqa: E402
 from ghho_jax.scenarios import get_scenario  # noqa: E402
 
 
-@pytest.mark.parametrize("name", ["dynamic-1", "dynamic-3"])
+@pytest.mark.parametrize("name", ["unknown-1", "dynamic-1"])
 def test_native_physics_arrives_like_the_kinematic_runner(name):
     sc = get_scenario(name)
     seeds = [0, 1]
