@@ -70,7 +70,7 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
 def table(payloads: list[dict]) -> str:
     from ghho_jax.nav.stats import distinct_episodes
 
-    lines = ["| suite | planner | robot, backend | reached | at-fault collisions | no way "
+    lines = ["| suite | planner | robot, backend | reached | collisions: at fault; other contacts | no way "
              "| failure classes | median time / optimum | gap median / p1 (m) | wall s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     machines: list[str] = []
@@ -87,6 +87,9 @@ def table(payloads: list[dict]) -> str:
             distinct = distinct_episodes([e for e in p.get("episodes", [])
                                           if not e.get("way") is False])
         same = f" ({distinct} distinct)" if distinct < s["rated"] else ""
+        contacts = sum(1 for e in p.get("episodes", []) if (e.get("gap") is not None
+                                                            and e["gap"] < 0 and not e.get("collision")))
+        touch = f"; {contacts} not at fault" if contacts else ""
         tto = (s.get("time_over_optimum") or {}).get("median")
         gap = s.get("gap") or {}
         classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
@@ -94,11 +97,11 @@ def table(payloads: list[dict]) -> str:
         lines.append(
             f"{who}| {s['reached']}/{s['rated']} = "
             f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]{same} | "
-            f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%) | {s['no_way_scenarios']} | "
+            f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%){touch} | {s['no_way_scenarios']} | "
             f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
             f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f}{mark} |"
             if tto is not None else
-            f"{who}| {s['reached']}/{s['rated']}{same} | {s['collision']} | "
+            f"{who}| {s['reached']}/{s['rated']}{same} | {s['collision']}{touch} | "
             f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f}{mark} |")
     lines += [""] + [f"{'‡' * (i + 1)} wall time on: {m}" for i, m in enumerate(machines)] \
         if machines else []
