@@ -25,6 +25,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 from ghho_jax.compile_cache import OFF     # imports no JAX: the variables below are read at its import
@@ -89,14 +90,14 @@ def pytest_configure(config):
 
 def pytest_runtest_protocol(item, nextitem):
     _CURRENT[0] = item.nodeid
-    item._compile_stats_t0 = __import__("time").perf_counter()
+    item._compile_stats_t0 = time.perf_counter()
 
 
 def pytest_runtest_teardown(item, nextitem):
     t0 = getattr(item, "_compile_stats_t0", None)
     if t0 is not None and item.config.getoption("--compile-stats"):
         s = _STATS.setdefault(item.nodeid, [0.0, 0.0, 0])
-        s[0] = __import__("time").perf_counter() - t0
+        s[0] = time.perf_counter() - t0
 
 
 def pytest_sessionfinish(session):

@@ -47,7 +47,8 @@ def summarise(rows: list[dict[str, Any]], *, exclude_no_way: bool = True) -> dic
     """Rates (with Wilson intervals) over the episodes that have a way to the goal (the
     scenarios whose unknown boxes close every way, ``row["way"] is False``, are counted apart),
     failure classes, means of time, length and clearance over the reached ones, the gap
-    beyond the radius (median, 1st percentile) over all episodes, and ``distinct_episodes``:
+    beyond the radius (median, 1st percentile) over all episodes, ``contacts``: the episodes
+    with a contact (gap < 0) that the at-fault rule does not count, and ``distinct_episodes``:
     how many rated episodes differ (in class, steps, replans or length to the mm). A named
     scenario run with a deterministic global planner repeats one episode for every seed."""
     rated = [r for r in rows if not (exclude_no_way and r.get("way") is False)]
@@ -60,6 +61,8 @@ def summarise(rows: list[dict[str, Any]], *, exclude_no_way: bool = True) -> dic
         out[f"{key}_rate"] = k / n if n else None
         out[f"{key}_ci95"] = list(wilson_interval(k, n))
     out["distinct_episodes"] = distinct_episodes(rated)
+    out["contacts"] = sum(1 for r in rows if r.get("gap") is not None and r["gap"] < 0
+                          and not r["collision"])
     cls = collections.Counter(r["failure"] for r in rated)
     out["classes"] = {c: cls.get(c, 0) for c in FAILURES if cls.get(c, 0)}
     reached = [r for r in rated if r["reached"]]

@@ -41,6 +41,11 @@ def _write(path: pathlib.Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+def batch_tag(name: str, planner: str, profile: str, backend: str) -> str:
+    """A batch file's name (without ``.json``): suite, planner, robot, backend."""
+    return f"{name}__{planner}__{profile}__{backend}".replace("/", "_")
+
+
 def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path,
               failed=()) -> dict:
     """One (suite, planner) batch through :func:`ghho_jax.evaluate`, written as one JSON file
@@ -48,7 +53,7 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
     from ghho_jax import evaluate
     from ghho_jax.nav.navigate import GLOBAL_ALGOS
 
-    tag = f"{name}__{planner}__{args.profile}__{args.backend}".replace("/", "_")
+    tag = batch_tag(name, planner, args.profile, args.backend)
     path = out / f"{tag}.json"
     if path.exists():
         return json.loads(path.read_text())
@@ -68,8 +73,6 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
 
 
 def table(payloads: list[dict]) -> str:
-    from ghho_jax.nav.stats import distinct_episodes
-
     lines = ["| suite | planner | robot, backend | reached | collisions: at fault; other contacts | no way "
              "| failure classes | median time / optimum | gap median / p1 (m) | wall s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -82,14 +85,9 @@ def table(payloads: list[dict]) -> str:
                 machines.append(p["machine"])
             mark = " " + "‡" * (machines.index(p["machine"]) + 1)
         lo, hi = s["reached_ci95"]
-        distinct = s.get("distinct_episodes")
-        if distinct is None:
-            distinct = distinct_episodes([e for e in p.get("episodes", [])
-                                          if not e.get("way") is False])
+        distinct = s.get("distinct_episodes", s["rated"])
         same = f" ({distinct} distinct)" if distinct < s["rated"] else ""
-        contacts = sum(1 for e in p.get("episodes", []) if (e.get("gap") is not None
-                                                            and e["gap"] < 0 and not e.get("collision")))
-        touch = f"; {contacts} not at fault" if contacts else ""
+        touch = f"; {s['contacts']} not at fault" if s.get("contacts") else ""
         tto = (s.get("time_over_optimum") or {}).get("median")
         gap = s.get("gap") or {}
         classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
@@ -103,8 +101,8 @@ def table(payloads: list[dict]) -> str:
             if tto is not None else
             f"{who}| {s['reached']}/{s['rated']}{same} | {s['collision']}{touch} | "
             f"{s['no_way_scenarios']} | {classes or '-'} | - | - | {p['wall_s']:.0f}{mark} |")
-    lines += [""] + [f"{'‡' * (i + 1)} wall time on: {m}" for i, m in enumerate(machines)] \
-        if machines else []
+    if machines:
+        lines += [""] + [f"{'‡' * (i + 1)} wall time on: {m}" for i, m in enumerate(machines)]
     return "\n".join(lines)
 
 
@@ -147,10 +145,7 @@ def _commands(payloads: list[dict]) -> list[str]:
     """The batch files' commands, those that differ only in ``--scenarios`` joined into one."""
     groups: dict[tuple, list[str]] = {}
     for p in payloads:
-        try:
-            toks = shlex.split(p.get("command") or "?")
-        except ValueError:
-            toks = [p.get("command") or "?"]
+        toks = _tokens(p.get("command"))
         names, rest, i = [], [], 0
         while i < len(toks):
             if toks[i] == "--scenarios":
@@ -184,18 +179,23 @@ def _load(dirs, sort: bool = True) -> list[dict]:
     return payloads
 
 
+def _tokens(cmd: str | None) -> list[str]:
+    try:
+        return shlex.split(cmd or "?")
+    except ValueError:
+        return [cmd or "?"]
+
+
 def _whole_command(cmd: str, seeds: list[int], out: str) -> str:
     """The one command equivalent to the chunks (episodes do not depend on the batch): the first
     chunk's, with the whole seed range and the merged folder."""
-    import re
-
     lo, n = min(seeds), max(seeds) - min(seeds) + 1
-    if "--seeds " in cmd:
-        cmd = re.sub(r"--seeds \d+", f"--seeds {n}", cmd)
-    if re.search(r"--n \d+", cmd):
-        cmd = re.sub(r"--n \d+", f"--n {n}", cmd)
-    cmd = re.sub(r"--seed0 \d+", f"--seed0 {lo}", cmd)
-    return re.sub(r"--out \S+", f"--out {out}", cmd)
+    new = {"--seeds": n, "--n": n, "--seed0": lo, "--out": out}
+    toks = _tokens(cmd)
+    for i in range(len(toks) - 1):
+        if toks[i] in new:
+            toks[i + 1] = str(new[toks[i]])
+    return shlex.join(toks)
 
 
 def merge(argv) -> int:
@@ -212,7 +212,7 @@ def merge(argv) -> int:
     args = ap.parse_args(argv)
     groups: dict[str, list[dict]] = {}
     for p in _load(args.dirs, sort=False):
-        tag = f"{p['name']}__{p['planner']}__{p['profile']}__{p['backend']}".replace("/", "_")
+        tag = batch_tag(p["name"], p["planner"], p["profile"], p["backend"])
         groups.setdefault(tag, []).append(p)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
