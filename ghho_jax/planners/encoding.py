@@ -447,12 +447,18 @@ def bit_test(words: Any, row: Any) -> Any:
 def pick_random(words: Any, s: Any) -> tuple[Any, Any]:
     """A row drawn uniformly from each row set ``words`` (..., NW) uint32 (``s``: a
     :mod:`ghho_jax.planners.rng` stream). Returns (row int32, set non-empty)."""
+    return pick_at(words, rng.uniform(s, words.shape[:-1]))
+
+
+def pick_at(words: Any, u: Any) -> tuple[Any, Any]:
+    """:func:`pick_random` with its uniform numbers ``u`` (...,) in [0, 1) given: the row of rank
+    ``floor(u * count)`` in each set."""
     import jax
     import jax.numpy as jnp
 
     counts = jax.lax.population_count(words).astype(jnp.int32)          # (..., NW)
     total = counts.sum(-1)
-    k = jnp.floor(rng.uniform(s, total.shape) * total).astype(jnp.int32)
+    k = jnp.floor(u * total).astype(jnp.int32)
     k = jnp.minimum(k, jnp.maximum(total - 1, 0))
     w = jnp.zeros(k.shape, jnp.int32)
     v = words[..., 0]
@@ -513,12 +519,10 @@ def _gather(table: Any, flat: Any) -> Any:
 
 
 def _gather_words(table: Any, col: Any, row: Any) -> Any:
-    """``table[col, row]`` (..., NW) as one flat gather."""
-    import jax.numpy as jnp
-
-    _, h, nw = table.shape
-    flat = (col * h + row)[..., None] * nw + jnp.arange(nw, dtype=jnp.int32)
-    return _gather(table, flat)
+    """``table[col, row]`` (..., NW): one gather of NW-word rows of the (C * H, NW) table (one
+    index per element; a flat gather with an index per word spent as long on the indices)."""
+    c, h, nw = table.shape
+    return table.reshape(c * h, nw).at[col * h + row].get(mode="promise_in_bounds")
 
 
 def _interleave(even: Any, odd: Any) -> Any:
@@ -531,12 +535,14 @@ def _interleave(even: Any, odd: Any) -> Any:
 def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: str = "random",
                 rounds: int = 4, target: Any = None) -> tuple[Any, Any]:
     """Hard-constraint mutation of column rows (M, U) (module docstring): re-draw the failed
-    dimensions only, even then odd, until feasible or ``rounds`` pairs of passes. ``target``
+    dimensions only, even then odd, for ``rounds`` pairs of passes. ``target``
     (M, U) float: the genes' rows before rounding (``pick="nearest"``).
 
     Row sets are bit words (``Problem.bits``): a pass reads two words per dimension of its
     parity, picks a row, and reads the re-drawn dimension's new segment flags from the same words
-    (both neighbours are fixed during the pass), so the segment table is read once per call.
+    (both neighbours are fixed during the pass), so the segment table is read once per call. The
+    loop keeps the even and the odd units (and the even and the odd segments) in arrays of their
+    own, so a pass reads its neighbours by a one-column shift instead of re-interleaving.
     Returns (rows, ok (M, U + 1) segment flags of the result)."""
     import jax
     import jax.numpy as jnp
@@ -544,9 +550,10 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
     from ghho_jax.fence import fenced
 
     m, u = rows.shape
-    u2 = u + (u % 2)                               # an even count: a parity is a reshape
+    k = (u + 1) // 2
+    u2 = 2 * k
     pad = u2 - u
-    goal = prob.ends[1]
+    goal, start = prob.ends[1], prob.ends[0]
     on = jnp.concatenate([prob.unit_on, jnp.zeros(pad, bool)]).reshape(-1, 2)
     seg_col = jnp.concatenate([prob.seg_col, jnp.zeros(pad, jnp.int32)])       # (U2 + 1,)
     cols_l = seg_col[:-1].reshape(-1, 2)           # slice of unit u's left segment
@@ -560,19 +567,22 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
     if pad:
         rows = jnp.concatenate([rows, jnp.full((m, 1), goal, rows.dtype)], 1)
         target = jnp.concatenate([target, jnp.zeros((m, 1), target.dtype)], 1)
-        ok = jnp.concatenate([ok, jnp.ones((m, 1), bool)], 1)                  # (M, U2 + 1)
-    tgt = target.reshape(m, -1, 2)
+        ok = jnp.concatenate([ok, jnp.ones((m, 1), bool)], 1)
+    ev, od = rows[:, 0::2], rows[:, 1::2]
+    ok_e, ok_o = ok[:, 0::2], ok[:, 1::2]          # (M, K + 1) even segments, (M, K) odd ones
+    tg = (target[:, 0::2], target[:, 1::2])
+    s_col = jnp.full((m, 1), start, rows.dtype)
+    g_col = jnp.full((m, 1), goal, rows.dtype)
 
-    def one_pass(rows, ok, sp, p):
-        full = _full_rows(prob, rows, jnp)                                    # (M, U2 + 2)
-        left = full[:, :-2].reshape(m, -1, 2)[..., p]
-        right = full[:, 2:].reshape(m, -1, 2)[..., p]
-        cur = rows.reshape(m, -1, 2)
-        okl = ok[:, :-1].reshape(m, -1, 2)[..., p]
-        okr = ok[:, 1:].reshape(m, -1, 2)[..., p]
+    # every pass's uniform numbers at once (pass j: the stream fold(s, j)); one op, not one per pass
+    draws = (jax.vmap(lambda j: rng.uniform(rng.fold(s, j), (m, k)))(jnp.arange(2 * rounds))
+             if pick == "random" else jnp.zeros((2 * rounds, 1, 1)))
+
+    def redraw(p, cur, left, right, okl, okr, u):
+        """One pass over the units of parity ``p`` (rows ``cur``, neighbours fixed)."""
         fail = ~(okl & okr) & on[:, p]
-        a = _gather_words(prob.bits, cols_l[:, p], left)                       # left -> s free
-        b = _gather_words(prob.bits_t, cols_r[:, p], right)                    # s -> right free
+        a = _gather_words(prob.bits, cols_l[:, p], left)
+        b = _gather_words(prob.bits_t, cols_r[:, p], right)
         if pool == "free":
             cand = jnp.broadcast_to(free[None, :, p], a.shape)
         else:
@@ -580,34 +590,33 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
             side = a if pool == "both" else a | b
             cand = jnp.where((both != 0).any(-1, keepdims=True), both, side)
             cand = jnp.where((cand != 0).any(-1, keepdims=True), cand, free[None, :, p])
-        # fenced: the picked rows feed several consumers (and the next pass); fused, XLA's CPU
-        # backend recomputes the pick in each of them (a pass took 5x longer)
+        # fenced: the picked rows feed several consumers; fused, XLA's CPU backend recomputes the
+        # pick in each of them (a pass took 5x longer)
         if pick == "random":
-            new, has = fenced(pick_random)(cand, sp)
+            new, has = fenced(pick_at)(cand, u)
         else:
-            new, has = fenced(pick_nearest)(cand, tgt[..., p])
+            new, has = fenced(pick_nearest)(cand, tg[p])
         change = fail & has
-        new = jnp.where(change, new, cur[..., p])
-        nl = jnp.where(change, bit_test(a, new), okl)
-        nr = jnp.where(change, bit_test(b, new), okr)
-        rows = _interleave(new, cur[..., 1]) if p == 0 else _interleave(cur[..., 0], new)
-        if p == 0:      # segments 0 .. U2 - 1 are the even units' left/right ones
-            ok = jnp.concatenate([_interleave(nl, nr), ok[:, -1:]], 1)
-        else:           # segments 1 .. U2 are the odd units' left/right ones
-            ok = jnp.concatenate([ok[:, :1], _interleave(nl, nr)], 1)
-        return rows, ok
+        return (jnp.where(change, new, cur), jnp.where(change, bit_test(a, new), okl),
+                jnp.where(change, bit_test(b, new), okr))
 
-    def cond(c):
-        i, _, ok = c
-        return (i < rounds) & ~ok.all()
+    def body(i, c):
+        ev, od, ok_e, ok_o = c
+        left = jnp.concatenate([s_col, od[:, :-1]], 1)
+        ev, nl, nr = redraw(0, ev, left, od, ok_e[:, :-1], ok_o, draws[2 * i])
+        ok_e = jnp.concatenate([nl, ok_e[:, -1:]], 1)
+        ok_o = nr
+        right = jnp.concatenate([ev[:, 1:], g_col], 1)
+        od, nl, nr = redraw(1, od, ev, right, ok_o, ok_e[:, 1:], draws[2 * i + 1])
+        ok_o = nl
+        ok_e = jnp.concatenate([ok_e[:, :1], nr], 1)
+        return ev, od, ok_e, ok_o
 
-    def body(c):
-        i, rows, ok = c
-        rows, ok = one_pass(rows, ok, rng.fold(s, 2 * i), 0)
-        rows, ok = one_pass(rows, ok, rng.fold(s, 2 * i + 1), 1)
-        return i + 1, rows, ok
-
-    _, rows, ok = jax.lax.while_loop(cond, body, (jnp.int32(0), rows, ok))
+    # a fixed number of rounds, not a loop until feasible: once every hawk is feasible a pass
+    # changes nothing, and under vmap a data-dependent loop would select every carry each round
+    ev, od, ok_e, ok_o = jax.lax.fori_loop(0, rounds, body, (ev, od, ok_e, ok_o))
+    rows = _interleave(ev, od)
+    ok = jnp.concatenate([_interleave(ok_e[:, :-1], ok_o), ok_e[:, -1:]], 1)
     return rows[:, :u], ok[:, :u + 1]
 
 
