@@ -13,8 +13,9 @@ the MovingAI maps given by ``--cold-maps`` (start/goal from line ``--scen-line``
 The mealpy comparison (optional; mealpy is not a dependency, ``make bench-deps`` installs it, and
 it is skipped with a message when it is absent) runs mealpy's ``OriginalHHO`` on the same fitness
 (``encoding.fitness`` in NumPy, same encoding, 50 hawks x 200 iterations) and compares its per-run
-time with ours. Timings on a shared
-machine are noisy: the load average is recorded next to them.
+time with ours. The CPU is split into one JAX device per core
+(``ghho_jax.batch.use_cpu_cores``, as the CLI does; ``--cpu-devices 1`` for one). Timings on a
+shared machine are noisy: the load average is recorded next to them.
 """
 from __future__ import annotations
 
@@ -108,8 +109,13 @@ def main(argv=None):
                     default=["tests/data/random-32-32-10.map", "tests/data/warehouse-10-20-10-2-1.map"])
     ap.add_argument("--scen-line", type=int, default=100)
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "global_bench.json"))
+    ap.add_argument("--cpu-devices", type=int, default=None,
+                    help="JAX CPU devices (default: as the CLI, one per core; 1: one device)")
     args = ap.parse_args(argv)
+    from ghho_jax.batch import use_cpu_cores
     from ghho_jax.errors import check_json_object
+
+    use_cpu_cores(args.cpu_devices)     # as the CLI does, before JAX starts
 
     import jax
 

@@ -40,6 +40,35 @@ import numpy as np
 from ghho_jax.errors import InputError, check_number
 
 
+CPU_DEVICES_ENV = "GHHO_JAX_CPU_DEVICES"
+_HOST_COUNT_FLAG = "--xla_force_host_platform_device_count"
+
+
+def use_cpu_cores(n: int | None = None) -> int | None:
+    """Expose the CPU as ``n`` JAX devices (default: ``GHHO_JAX_CPU_DEVICES``, else every core
+    this process may use), so that batches shard over all cores: XLA runs one device's small
+    vmapped kernels on one thread, and a 2-core machine ran 30 GHHO runs 1.6x faster with two
+    devices. Results do not change (per-run keys and a fixed ``device_batch``; ``docs/scaling.md``).
+    Only the CPU platform is affected (GPUs stay as they are). It must run before JAX starts a
+    backend: with ``jax`` already imported, or ``XLA_FLAGS`` already naming a host device count,
+    it does nothing. Returns the count set, or None."""
+    import sys
+
+    if "jax" in sys.modules or _HOST_COUNT_FLAG in os.environ.get("XLA_FLAGS", ""):
+        return None
+    if n is None:
+        value = os.environ.get(CPU_DEVICES_ENV, "").strip()
+        if value:
+            n = int(check_number(CPU_DEVICES_ENV, value, integer=True, minimum=1))
+        else:
+            n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    os.environ[CPU_DEVICES_ENV] = str(n)           # child processes (the CLI) follow
+    if n <= 1:
+        return None
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_HOST_COUNT_FLAG}={n}".strip()
+    return n
+
+
 def select_devices(devices: int | None = None) -> list:
     """The first ``devices`` devices JAX sees (all of them for None)."""
     import jax

@@ -124,3 +124,24 @@ def test_bad_batch_inputs():
         run_batch(lambda r: r, {"a": np.zeros(3)}, devices=0)
     with pytest.raises(InputError, match="devices"):
         run_batch(lambda r: r, {"a": np.zeros(3)}, devices=999)
+
+
+def test_use_cpu_cores_splits_the_cpu_before_jax_starts():
+    """One JAX CPU device per requested core; a no-op once JAX is imported; a bad
+    ``GHHO_JAX_CPU_DEVICES`` is named in the CLI's one-line error (exit 2)."""
+    env = {k: v for k, v in os.environ.items() if k != "GHHO_JAX_CPU_DEVICES"}
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                                if "host_platform_device_count" not in f)
+    out = run_json_script("""
+        import json
+        from ghho_jax.batch import use_cpu_cores
+        n = use_cpu_cores(3)
+        import jax
+        print(json.dumps({"n": n, "devices": jax.device_count(), "again": use_cpu_cores(2)}))
+    """, env=env)
+    assert out == {"n": 3, "devices": 3, "again": None}
+    proc = subprocess.run([sys.executable, "-m", "ghho_jax", "maps"], capture_output=True, text=True,
+                          cwd=ROOT, env={**env, "PYTHONPATH": str(ROOT), "GHHO_JAX_CPU_DEVICES": "two"},
+                          timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["error: GHHO_JAX_CPU_DEVICES='two': must be a number"]

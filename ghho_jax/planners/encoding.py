@@ -67,6 +67,7 @@ corners, option ``refine`` / the ``"ghho+"`` preset).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -312,9 +313,21 @@ def _full_rows(prob: Problem, rows: Any, xp: Any) -> Any:
 def rows_ok(prob: Problem, rows: Any, xp: Any = None) -> Any:
     """(..., U) rows -> (..., U + 1) segment-free flags (table lookups; padded segments free)."""
     xp = _xp(xp)
-    full = _full_rows(prob, rows, xp)
     if xp is np:
+        full = _full_rows(prob, rows, xp)
         return prob.table[prob.seg_col, full[..., :-1], full[..., 1:]] | ~prob.seg_on
+    from ghho_jax.fence import fenced
+
+    # fenced: ``rows`` usually come from a long elementwise chain (a hawk update, rounding);
+    # fused into the gather, that chain was recomputed for every segment looked up (GHHO's 30
+    # runs on paper-40 took 15 % longer)
+    return fenced(_rows_ok_jnp)(rows, prob)
+
+
+def _rows_ok_jnp(rows: Any, prob: Problem) -> Any:
+    import jax.numpy as jnp
+
+    full = _full_rows(prob, rows, jnp)
     _, h, _ = prob.table.shape
     flat = (prob.seg_col * h + full[..., :-1]) * h + full[..., 1:]
     return _gather(prob.table, flat) | ~prob.seg_on
@@ -532,6 +545,23 @@ def _interleave(even: Any, odd: Any) -> Any:
     return jnp.stack([even, odd], -1).reshape(even.shape[:-1] + (2 * even.shape[-1],))
 
 
+def _nonempty(words: Any) -> Any:
+    """Is the row set ``words`` (..., NW) non-empty? (..., 1): an OR over the few words, which
+    XLA fuses with its neighbours (a reduction over the word axis ran as kernels of its own)."""
+    acc = words[..., 0]
+    for i in range(1, words.shape[-1]):
+        acc = acc | words[..., i]
+    return (acc != 0)[..., None]
+
+
+def _pick_tested(cand: Any, u: Any, a: Any, b: Any, *, nearest: bool = False) -> tuple:
+    """A row of each set ``cand`` (:func:`pick_at` with ``u``, or :func:`pick_nearest` to ``u``),
+    whether the set is non-empty, and whether the row is in ``a`` and in ``b``: a pass's picks
+    and the re-drawn dimension's two segment flags from one computation."""
+    new, has = pick_nearest(cand, u) if nearest else pick_at(cand, u)
+    return new, has, bit_test(a, new), bit_test(b, new)
+
+
 def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: str = "random",
                 rounds: int = 4, target: Any = None) -> tuple[Any, Any]:
     """Hard-constraint mutation of column rows (M, U) (module docstring): re-draw the failed
@@ -578,6 +608,8 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
     draws = (jax.vmap(lambda j: rng.uniform(rng.fold(s, j), (m, k)))(jnp.arange(2 * rounds))
              if pick == "random" else jnp.zeros((2 * rounds, 1, 1)))
 
+    pick_fn = functools.partial(_pick_tested, nearest=pick != "random")
+
     def redraw(p, cur, left, right, okl, okr, u):
         """One pass over the units of parity ``p`` (rows ``cur``, neighbours fixed)."""
         fail = ~(okl & okr) & on[:, p]
@@ -588,17 +620,15 @@ def mutate_rows(prob: Problem, rows: Any, s: Any, *, pool: str = "both", pick: s
         else:
             both = a & b
             side = a if pool == "both" else a | b
-            cand = jnp.where((both != 0).any(-1, keepdims=True), both, side)
-            cand = jnp.where((cand != 0).any(-1, keepdims=True), cand, free[None, :, p])
+            cand = jnp.where(_nonempty(both), both, side)
+            cand = jnp.where(_nonempty(cand), cand, free[None, :, p])
         # fenced: the picked rows feed several consumers; fused, XLA's CPU backend recomputes the
-        # pick in each of them (a pass took 5x longer)
-        if pick == "random":
-            new, has = fenced(pick_at)(cand, u)
-        else:
-            new, has = fenced(pick_nearest)(cand, tg[p])
+        # pick in each of them (a pass took 5x longer). The candidate sets stay outside: fused
+        # into the pick they are recomputed there (30 % slower)
+        new, has, in_a, in_b = fenced(pick_fn)(cand, u if pick == "random" else tg[p], a, b)
         change = fail & has
-        return (jnp.where(change, new, cur), jnp.where(change, bit_test(a, new), okl),
-                jnp.where(change, bit_test(b, new), okr))
+        return (jnp.where(change, new, cur), jnp.where(change, in_a, okl),
+                jnp.where(change, in_b, okr))
 
     def body(i, c):
         ev, od, ok_e, ok_o = c
