@@ -304,10 +304,12 @@ def main(argv=None) -> int:
     # the command that reproduces the batch files: the script's own when run as one
     args.command = (shlex.join(sys.argv) if argv is None else
                     "python -m ghho_jax.suites.nav_suites " + shlex.join(argv))
+    from ghho_jax.batch import use_cpu_cores
     from ghho_jax.compile_cache import enable
     from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
 
+    use_cpu_cores()     # one JAX device per CPU core, as the CLI does
     enable()            # compiled programs kept across runs, as the CLI does
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
