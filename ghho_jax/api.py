@@ -15,12 +15,42 @@ from ghho_jax.nav.stats import summarise
 def optimum_length(scenario: Any, radius: float) -> float | None:
     """The any-angle optimum's length (m) on the scenario's known map, keeping ``radius`` (m)
     from the obstacles; None when there is no such path."""
+    gm = scenario.grid_map
+    return _optimum(gm.occupancy, tuple(scenario.start), tuple(scenario.goal), radius, gm.resolution)
+
+
+def _optimum(occupancy: Any, start: tuple, goal: tuple, radius: float, resolution: float
+             ) -> float | None:
     from ghho_jax.reference.anyangle import anyangle
 
-    gm = scenario.grid_map
-    _, length = anyangle(gm.occupancy, tuple(scenario.start), tuple(scenario.goal),
-                         radius=radius / gm.resolution)
-    return None if not (length < float("inf")) else length * gm.resolution
+    _, length = anyangle(occupancy, start, goal, radius=radius / resolution)
+    return None if not (length < float("inf")) else length * resolution
+
+
+class Optima:
+    """The any-angle optimum of each distinct scenario (:func:`optimum_length`), computed in a
+    background thread from construction on and collected by :meth:`get`: the host-side optima
+    (tens of ms each, in Python) run while JAX computes the episodes, which releases the
+    interpreter lock, instead of after them. The lengths are the same either way. (Worker
+    processes would also split the optima over cores, but a spawned worker re-imports the
+    caller's main module, which breaks scripts without a ``__main__`` guard.)"""
+
+    def __init__(self, scenarios: Sequence[Any], radius: float):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._keys: dict[int, int] = {}
+        jobs = []
+        for sc in scenarios:
+            if id(sc) not in self._keys:
+                self._keys[id(sc)] = len(jobs)
+                gm = sc.grid_map
+                jobs.append((gm.occupancy, tuple(sc.start), tuple(sc.goal), radius, gm.resolution))
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="ghho_jax-optima")
+        self._future = self._pool.submit(lambda: [_optimum(*j) for j in jobs])
+        self._pool.shutdown(wait=False)
+
+    def get(self, scenario: Any) -> float | None:
+        return self._future.result()[self._keys[id(scenario)]]
 
 
 @dataclasses.dataclass
@@ -76,20 +106,23 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     """Run ``planner`` on ``scenarios`` (one, or one per seed) for ``seeds`` and summarise
     (:func:`ghho_jax.nav.navigate.navigate` takes the same arguments). ``optimum``: also compute
     each scenario's any-angle optimum and the time over it."""
+    from ghho_jax.nav.navigate import controller_config, scenario_list
     from ghho_jax.versions import package_versions
 
+    optima = None
+    if optimum and len(seeds) > 0:     # started first: they run beside the episodes (Optima)
+        scs = scenario_list(scenarios, len(seeds))
+        radius = controller_config(planner, profile or scs[0].profile, overrides).radius
+        optima = Optima(scs, radius)
     res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
                    overrides=overrides, global_algo=global_algo, global_config=global_config,
                    max_steps=max_steps, traces=traces, devices=devices)
     cfg = res.config
-    cache: dict[int, float | None] = {}
     rows = []
     for sc, row in zip(res.scenarios, res.episodes):
         row = dict(row)
         if optimum:
-            if id(sc) not in cache:
-                cache[id(sc)] = optimum_length(sc, cfg.radius)
-            opt = cache[id(sc)]
+            opt = optima.get(sc)
             row["optimum"] = opt
             row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
                                         if row["reached"] and opt else None)

@@ -135,7 +135,8 @@ def has_way(scenario: Any, radius: float) -> bool:
     return not planning.no_way(true.occupancy, gm, tuple(scenario.start), tuple(scenario.goal), radius)
 
 
-def _as_list(scenarios: Any, n: int) -> list[Any]:
+def scenario_list(scenarios: Any, n: int) -> list[Any]:
+    """``scenarios`` (one for all, or one per seed) as a list of ``n`` (InputError otherwise)."""
     if isinstance(scenarios, (list, tuple)):
         if len(scenarios) != n:
             raise InputError("scenarios", len(scenarios), f"need one scenario per seed ({n})")
@@ -155,7 +156,7 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     seeds = [int(check_number("seed", s, integer=True, nonnegative=True)) for s in seeds]
     if not seeds:
         raise InputError("runs", 0, "need at least one run")
-    scs = _as_list(scenarios, len(seeds))
+    scs = scenario_list(scenarios, len(seeds))
     first = scs[0]
     if any(sc.grid_map.shape != first.grid_map.shape for sc in scs):
         raise InputError("scenarios", len(scs), "must share the map shape")
