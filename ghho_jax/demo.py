@@ -68,7 +68,7 @@ def run_demo(out_dir: str | os.PathLike = "results/demo", quick: bool = False,
     from tqdm.auto import tqdm
 
     from ghho_jax.nav import replay
-    from ghho_jax.nav.navigate import navigate
+    from ghho_jax.nav.navigate import GLOBAL_ALGOS, navigate
     from ghho_jax.plots import plot_path, plot_profiles
     from ghho_jax.reference import anyangle
     from ghho_jax.scenarios import DEFAULT_PROFILE, get_scenario
@@ -100,12 +100,16 @@ def run_demo(out_dir: str | os.PathLike = "results/demo", quick: bool = False,
     print(f"\nscenario {sc.name} ({sc.description}), profile {profile}; "
           f"any-angle optimum {optimum:.2f} m")
     print(f"{'planner':<16} {'backend':<9} {'result':>10} {'time_s':>7} {'length':>8} {'turns':>6} "
-          f"{'gap_m':>7} {'replans':>7}")
+          f"{'gap_m':>7} {'replans':>7} {'global plan':>17}")
     for r in rows:
         t = f"{r['time_s']:.1f}" if r["time_s"] is not None else "-"
         gap = f"{r['gap']:.3f}" if r["gap"] is not None else "-"
+        # the global plan: its planner and its length (+ over the optimum); dwa has none
+        algo = GLOBAL_ALGOS.get(r["planner"])
+        g = r.get("global_length")
+        plan = f"{algo} {g:.2f} (+{100 * (g / optimum - 1):.1f}%)" if algo and g else "-"
         print(f"{r['planner']:<16} {r['backend']:<9} {r['failure']:>10} {t:>7} {r['length']:>8.2f} "
-              f"{r.get('turns', '-'):>6} {gap:>7} {r['replans']:>7}")
+              f"{r.get('turns', '-'):>6} {gap:>7} {r['replans']:>7} {plan:>17}")
     logs = {key: replay.episode_logs(res) for key, res in results.items()}
     key_main = ("ghho-dwa-replan", backend)
     main = logs[key_main][0] if logs[key_main] else None
