@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import threading
 from typing import Any, Sequence
 
 from ghho_jax.nav.navigate import NavResult, navigate
@@ -45,9 +46,22 @@ class Optima:
                 self._keys[id(sc)] = len(jobs)
                 gm = sc.grid_map
                 jobs.append((gm.occupancy, tuple(sc.start), tuple(sc.goal), radius, gm.resolution))
+        self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ghho_jax-optima")
-        self._future = self._pool.submit(lambda: [_optimum(*j) for j in jobs])
+        self._future = self._pool.submit(self._run, jobs)
         self._pool.shutdown(wait=False)
+
+    def _run(self, jobs: list) -> list:
+        out = []
+        for j in jobs:
+            if self._stop.is_set():      # close(): the caller failed, nobody will read them
+                break
+            out.append(_optimum(*j))
+        return out
+
+    def close(self) -> None:
+        """Stop after the optimum in progress (the process then exits without waiting for all)."""
+        self._stop.set()
 
     def get(self, scenario: Any) -> float | None:
         return self._future.result()[self._keys[id(scenario)]]
@@ -114,9 +128,14 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         scs = scenario_list(scenarios, len(seeds))
         radius = controller_config(planner, profile or scs[0].profile, overrides).radius
         optima = Optima(scs, radius)
-    res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
-                   overrides=overrides, global_algo=global_algo, global_config=global_config,
-                   max_steps=max_steps, traces=traces, devices=devices)
+    try:
+        res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
+                       overrides=overrides, global_algo=global_algo, global_config=global_config,
+                       max_steps=max_steps, traces=traces, devices=devices)
+    except BaseException:
+        if optima is not None:
+            optima.close()
+        raise
     cfg = res.config
     rows = []
     for sc, row in zip(res.scenarios, res.episodes):
