@@ -16,16 +16,12 @@ from ghho_jax.nav.stats import summarise
 def optimum_length(scenario: Any, radius: float) -> float | None:
     """The any-angle optimum's length (m) on the scenario's known map, keeping ``radius`` (m)
     from the obstacles; None when there is no such path."""
-    gm = scenario.grid_map
-    return _optimum(gm.occupancy, tuple(scenario.start), tuple(scenario.goal), radius, gm.resolution)
-
-
-def _optimum(occupancy: Any, start: tuple, goal: tuple, radius: float, resolution: float
-             ) -> float | None:
     from ghho_jax.reference.anyangle import anyangle
 
-    _, length = anyangle(occupancy, start, goal, radius=radius / resolution)
-    return None if not (length < float("inf")) else length * resolution
+    gm = scenario.grid_map
+    _, length = anyangle(gm.occupancy, tuple(scenario.start), tuple(scenario.goal),
+                         radius=radius / gm.resolution)
+    return None if not (length < float("inf")) else length * gm.resolution
 
 
 class Optima:
@@ -40,23 +36,22 @@ class Optima:
         from concurrent.futures import ThreadPoolExecutor
 
         self._keys: dict[int, int] = {}
-        jobs = []
+        distinct = []
         for sc in scenarios:
             if id(sc) not in self._keys:
-                self._keys[id(sc)] = len(jobs)
-                gm = sc.grid_map
-                jobs.append((gm.occupancy, tuple(sc.start), tuple(sc.goal), radius, gm.resolution))
+                self._keys[id(sc)] = len(distinct)
+                distinct.append(sc)
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ghho_jax-optima")
-        self._future = self._pool.submit(self._run, jobs)
+        self._future = self._pool.submit(self._run, distinct, radius)
         self._pool.shutdown(wait=False)
 
-    def _run(self, jobs: list) -> list:
+    def _run(self, scenarios: list, radius: float) -> list:
         out = []
-        for j in jobs:
+        for sc in scenarios:
             if self._stop.is_set():      # close(): the caller failed, nobody will read them
                 break
-            out.append(_optimum(*j))
+            out.append(optimum_length(sc, radius))
         return out
 
     def close(self) -> None:
