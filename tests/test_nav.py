@@ -68,6 +68,25 @@ def test_no_way_left_when_the_only_door_is_closed():
     assert e["failure"] == "no way left" and e["way"] is False and not e["reached"]
 
 
+def test_the_way_is_tested_exactly_unless_the_drive_showed_it(monkeypatch):
+    """A reached episode that never came within the radius of anything shows the way; every
+    other episode gets the exact test, once per distinct scenario."""
+    from ghho_jax.nav import navigate as nav
+
+    open_ = rooms([(1.65, 0.7)])
+    closed = rooms([(1.65, 0.7)], boxes=[[29, 16, 33, 24]])
+    calls = []
+    real = nav.has_way
+    monkeypatch.setattr(nav, "has_way", lambda sc, r: calls.append(sc) or real(sc, r))
+    r = 0.176
+    out = {"reached": np.array([True, True, False, False, False]),
+           "collision": np.zeros(5, bool),
+           "min_clear": np.array([r + 0.1, r - 0.01, r + 0.1, r + 0.1, r + 0.1])}
+    ways = nav.episode_ways([open_, open_, closed, closed, open_], r, out, np.ones(5, bool))
+    assert ways == [True, True, False, False, True]
+    assert [id(c) for c in calls] == [id(open_), id(closed)]   # contact -> exact; closed once
+
+
 @pytest.mark.slow
 def test_results_only_run_equals_the_traced_run_and_a_batch_equals_its_episodes():
     sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]],

@@ -26,7 +26,8 @@ Each episode's row: ``seed``, ``reached``, ``collision`` (at fault), ``failure``
 ``smoothness`` (sum |dtheta|), ``min_clearance`` (m, centre distance), ``gap`` (beyond the
 radius), ``replans``, ``steps``, ``global_length``, ``way`` (False when the unknown boxes close
 every way of the robot's width: decided exactly, ``anyangle`` with the robot radius on the true
-map) and ``reason``.
+map; True without that test where the robot reached the goal never closer than its radius to
+anything, :func:`episode_ways`) and ``reason``.
 """
 from __future__ import annotations
 
@@ -135,6 +136,24 @@ def has_way(scenario: Any, radius: float) -> bool:
     return not planning.no_way(true.occupancy, gm, tuple(scenario.start), tuple(scenario.goal), radius)
 
 
+def episode_ways(scs: Sequence[Any], radius: float, out: dict[str, Any], active: Any) -> list[bool]:
+    """Each episode's ``way``: True where the robot reached the goal and its true clearance
+    never fell below the radius (its drive is a way); else :func:`has_way`, the exact test,
+    computed once per distinct scenario. Skipping the exact test (a tangent graph of the
+    scenario's own map) where the drive already shows the way keeps it off a suite's wall time."""
+    known: dict[int, bool] = {}
+    ways = []
+    for i, sc in enumerate(scs):
+        if (bool(active[i]) and bool(out["reached"][i]) and not bool(out["collision"][i])
+                and float(out["min_clear"][i]) >= radius):
+            ways.append(True)
+            continue
+        if id(sc) not in known:
+            known[id(sc)] = has_way(sc, radius)
+        ways.append(known[id(sc)])
+    return ways
+
+
 def scenario_list(scenarios: Any, n: int) -> list[Any]:
     """``scenarios`` (one for all, or one per seed) as a list of ``n`` (InputError otherwise)."""
     if isinstance(scenarios, (list, tuple)):
@@ -229,7 +248,7 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
             out, note = run_physics(cfg, scs, world, stacked, starts, max_steps, backend=backend,
                                     replanner=replanner, active=active)
     timings["episodes_s"] = time.perf_counter() - t1
-    ways = [has_way(sc, cfg.radius) for sc in scs] if check_way else [None] * n
+    ways = episode_ways(scs, cfg.radius, out, active) if check_way else [None] * n
     rows = episode_rows(scs, cfg, planner, seeds, out, plans, reasons, ways, active)
     tr = out.get("traces")
     res = NavResult(
