@@ -348,7 +348,19 @@ def segments_clearance(occupancy: np.ndarray, a: Any, b: Any, *, limit: float | 
         lo, hi = pts.min(0), pts.max(0)
         gap = np.maximum(np.maximum(squares - hi, lo - (squares + 1.0)), 0.0)
         squares = squares[np.hypot(gap[:, 0], gap[:, 1]) <= limit + 1e-6]
-    if len(squares):
+    if len(squares) and limit is not None:
+        # exact distances only for the (segment, square) pairs whose boxes are within `limit`:
+        # a square nearer than `limit` to a segment is nearer than it to the segment's box, so
+        # every minimum at most `limit` is the same as over all squares
+        seg_lo, seg_hi = np.minimum(a, b), np.maximum(a, b)
+        for s in range(0, len(a), chunk):
+            g = np.maximum(np.maximum(squares[None] - seg_hi[s:s + chunk, None],
+                                      seg_lo[s:s + chunk, None] - (squares[None] + 1.0)), 0.0)
+            si, ci = np.nonzero(np.hypot(g[..., 0], g[..., 1]) <= limit + 1e-6)
+            if len(si):
+                d = segment_square_distance(a[s + si], b[s + si], squares[ci])
+                np.minimum.at(out, s + si, d)
+    elif len(squares):
         for s in range(0, len(a), chunk):
             d = segment_square_distance(a[s:s + chunk, None, :], b[s:s + chunk, None, :],
                                         squares[None, :, :])

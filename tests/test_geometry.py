@@ -486,11 +486,11 @@ def test_segments_clearance_is_path_clearance_of_each_segment(seed):
         a, b = np.round(a * 2) / 2, np.round(b * 2) / 2      # on cell edges and corners
     exact = np.array([path_clearance(occ, np.stack([p, q])) for p, q in zip(a, b)])
     np.testing.assert_array_equal(segments_clearance(occ, a, b), exact)
-    limit = 0.6
-    got = segments_clearance(occ, a, b, limit=limit)
-    near = exact <= limit
-    np.testing.assert_array_equal(got[near], exact[near])
-    assert (got[~near] > limit).all()
+    for limit in (0.0, 0.3, 0.6, 2.0):
+        got = segments_clearance(occ, a, b, limit=limit)
+        near = exact <= limit
+        np.testing.assert_array_equal(got[near], exact[near])
+        assert (got[~near] > limit).all()
 
 
 # =========================================================================== inflate_occupancy
