@@ -68,6 +68,31 @@ def test_no_way_left_when_the_only_door_is_closed():
     assert e["failure"] == "no way left" and e["way"] is False and not e["reached"]
 
 
+def _crossing_y(route_m):
+    """Where a route (m) crosses the wall's line x = 3.1 m."""
+    pts = np.asarray(route_m.pts[:int(route_m.n)], float)
+    k = int(np.nonzero(np.diff(np.sign(pts[:, 0] - 3.1)))[0][0])
+    a, b = pts[k], pts[k + 1]
+    return a[1] + (3.1 - a[0]) / (b[0] - a[0]) * (b[1] - a[1])
+
+
+def test_avoid_discs_replans_round_a_disc_that_patrols_the_door():
+    """Option avoid_discs: a replan asked for beside a disc sweeping across door 1 goes through
+    door 2; without the option, or where the disc patrols the only door, through door 1."""
+    from ghho_jax.nav.planning import Replanner
+
+    disc = [[26, 14, 26, 26, 0.3, 0.2, 0.0]]             # sweeps door 1's approach, x = 2.6 m
+    two = rooms([(1.65, 0.7), (0.3, 0.7)], moving=disc)
+    one = rooms([(1.65, 0.7)], moving=disc)
+    robot = np.array([2.0, 2.0, 0.0, 0.0, 0.0])            # 0.6 m before the sweep
+    sensed = np.zeros(0, bool)
+    for sc, avoid, door in ((two, 1.5, "2"), (two, 0.0, "1"), (one, 1.5, "1")):
+        cfg = controller_config("ghho-dwa-replan", "qbot2e", {"avoid_discs": avoid})
+        route = Replanner([sc], "anyangle", [0], cfg)(0, robot, sensed, 0.0)
+        y = _crossing_y(route)
+        assert (y < 1.0) if door == "2" else (1.65 < y < 2.35), (avoid, door, y)
+
+
 def test_the_way_is_tested_exactly_unless_the_drive_showed_it(monkeypatch):
     """A reached episode that never came within the radius of anything shows the way; every
     other episode gets the exact test, once per distinct scenario."""

@@ -115,6 +115,12 @@ class ControllerConfig:
       closer than the robot radius to a sensed box, or when a stall follows a recovery. The runner
       answers with :func:`new_route` (or ends the episode: no way left). ``max_replans`` bounds the
       requests per episode.
+    * ``avoid_discs`` (m, 0 = off; beyond the paper and the default): a replan also keeps out of
+      the sweep (the whole back-and-forth segment, widened by the disc's radius) of every moving
+      disc within this distance of the robot when the replan is asked for, and of those found so
+      in earlier replans of the episode. A disc that patrols a door is then a closed door, and
+      the robot takes another one instead of waiting in front of it until it gives up. Where the
+      sweeps leave no way, the replan ignores them. The "no way left" test never counts them.
     * ``stuck_time`` (s): no progress for this long ends the episode (stuck).
     * ``window_tau`` (s): time constant of the turning and speed averages that classify a failure
       (orbit: turning without progress; wedged: not moving).
@@ -141,6 +147,7 @@ class ControllerConfig:
     blocked_range: float = 3.0
     max_replans: int = 20
     stuck_time: float = 30.0
+    avoid_discs: float = 0.0
     window_tau: float = 10.0
 
     @property
@@ -173,7 +180,8 @@ class ControllerConfig:
         for f in ("progress_min", "progress_time", "stuck_time", "window_tau",
                   "blocked_range"):
             check_number(f, getattr(self, f), positive=True)
-        for f in ("lookahead", "los_margin", "plan_margin", "recover_back_time", "recover_back_speed", "recover_turn_time"):
+        for f in ("lookahead", "los_margin", "plan_margin", "recover_back_time", "recover_back_speed",
+                  "recover_turn_time", "avoid_discs"):
             check_number(f, getattr(self, f), nonnegative=True)
         check_number("lookahead_points", self.lookahead_points, integer=True, minimum=1)
         check_number("max_replans", self.max_replans, integer=True, nonnegative=True)

@@ -107,6 +107,35 @@ def known_occupancy(scenario: Any, sensed: np.ndarray) -> np.ndarray:
     return occ
 
 
+def disc_sweeps(scenario: Any, which: Sequence[int]) -> np.ndarray:
+    """The cells (bool map) within its radius of the sweep segment of each moving disc in
+    ``which`` (option ``avoid_discs``, :class:`~ghho_jax.dwa.controller.ControllerConfig`)."""
+    from ghho_jax.geometry import segment_square_distance
+
+    gm = scenario.grid_map
+    out = np.zeros(gm.occupancy.shape, bool)
+    mov = np.asarray(scenario.moving, float).reshape(-1, 7)
+    ys, xs = np.mgrid[0:gm.occupancy.shape[0], 0:gm.occupancy.shape[1]]
+    lo = np.stack([xs.ravel(), ys.ravel()], 1).astype(float)
+    for k in which:
+        a, b, r = mov[k, 0:2], mov[k, 2:4], mov[k, 5] / gm.resolution
+        d = segment_square_distance(a[None], b[None], lo)
+        out |= (d < r).reshape(out.shape)
+    return out
+
+
+def near_discs(scenario: Any, xy_m: np.ndarray, t: float, distance_m: float) -> set[int]:
+    """The moving discs whose edge is within ``distance_m`` of the point ``xy_m`` at time ``t``."""
+    from ghho_jax.scenarios import moving_position
+
+    mov_m = setup.moving_metres(scenario)
+    if not len(mov_m):
+        return set()
+    pos = moving_position(mov_m, float(t))
+    gap = np.hypot(*(pos - np.asarray(xy_m, float)[None]).T) - mov_m[:, 5]
+    return {int(k) for k in np.nonzero(gap <= distance_m)[0]}
+
+
 def _start_cell(occ: np.ndarray, gm: GridMap, xy: np.ndarray, radius_cells: float) -> tuple[int, int] | None:
     """The free cell nearest to ``xy`` (m) whose centre keeps ``radius_cells`` of clearance."""
     from ghho_jax.geometry import inflate_occupancy
@@ -148,6 +177,7 @@ class Replanner:
         self.calls = np.zeros(len(self.scenarios), int)
         self.failed = np.zeros(len(self.scenarios), int)
         self.no_way = np.zeros(len(self.scenarios), bool)
+        self.avoid: list[set[int]] = [set() for _ in self.scenarios]   # option avoid_discs
 
     def __call__(self, i: int, robot: np.ndarray, sensed: np.ndarray, t: float) -> Any:
         """A new route, ``None`` (no way left) or ``KEEP`` (keep the current route)."""
@@ -172,6 +202,8 @@ class Replanner:
                 self.no_way[i] = True
                 out[j] = None
                 continue
+            if cfg.avoid_discs > 0:
+                known, start = self._without_discs(i, occ, known, start, goal, robot, _t)
             todo.append((j, known, start, goal, self.seeds[i] + 7919 * int(self.calls[i]),
                          np.asarray(robot[:2], float)))
         for margin in (cfg.plan_margin, TIGHT_MARGIN):
@@ -192,6 +224,23 @@ class Replanner:
         for j, *_ in todo:
             self.failed[requests[j][0]] += 1
         return out
+
+    def _without_discs(self, i, occ, known, start, goal, robot, t):
+        """Option ``avoid_discs``: ``(map, start cell)`` with the sweeps of the discs near the
+        robot now or at an earlier replan blocked, where that leaves a start cell near the robot
+        and a way (exact, the robot radius) to the goal; else ``(known, start)`` unchanged."""
+        sc = self.scenarios[i]
+        gm = sc.grid_map
+        self.avoid[i] |= near_discs(sc, robot[:2], t, self.cfg.avoid_discs)
+        if not self.avoid[i]:
+            return known, start
+        blocked = occ | disc_sweeps(sc, sorted(self.avoid[i]))
+        s2 = _start_cell(blocked, gm, robot[:2], self.cfg.radius / gm.resolution)
+        if (s2 is None or blocked[goal[1], goal[0]]
+                or np.hypot(s2[0] - start[0], s2[1] - start[1]) > 1.5
+                or no_way(blocked, gm, s2, goal, self.cfg.radius)):
+            return known, start
+        return GridMap(blocked, gm.resolution, gm.origin, gm.name), s2
 
     def _plan(self, todo, margin: float) -> list[Any]:
         from ghho_jax.planning import get_planner

@@ -31,12 +31,20 @@ def world_for(scenario: Any, *, max_unknown: int = 1, max_moving: int = 1):
     boxes = np.asarray(scenario.unknown_boxes, float).reshape(-1, 4)
     boxes_m = np.concatenate([gm.to_world(boxes[:, :2]), gm.to_world(boxes[:, 2:])], axis=1) \
         if len(boxes) else np.zeros((0, 4))
-    mov = np.asarray(scenario.moving, float).reshape(-1, 7)
-    mov_m = np.concatenate([gm.to_world(mov[:, 0:2]), gm.to_world(mov[:, 2:4]), mov[:, 4:7]], axis=1) \
-        if len(mov) else np.zeros((0, 7))
+    mov_m = moving_metres(scenario)
     return make_world(gm, unknown_boxes=boxes_m, moving=mov_m,
                       max_unknown=max(max_unknown, len(boxes_m), 1),
                       max_moving=max(max_moving, len(mov_m), 1))
+
+
+def moving_metres(scenario: Any) -> np.ndarray:
+    """The scenario's moving discs (k, 7) with their sweep ends in metres (speed m/s, radius m,
+    phase s as given)."""
+    gm = scenario.grid_map
+    mov = np.asarray(scenario.moving, float).reshape(-1, 7)
+    if not len(mov):
+        return np.zeros((0, 7))
+    return np.concatenate([gm.to_world(mov[:, 0:2]), gm.to_world(mov[:, 2:4]), mov[:, 4:7]], axis=1)
 
 
 def obstacle_slots(scenarios: Sequence[Any]) -> dict[str, int]:
