@@ -13,13 +13,15 @@ from ghho_jax.nav.navigate import NavResult, navigate
 from ghho_jax.nav.stats import summarise
 
 
-def optimum_length(scenario: Any, radius: float) -> float | None:
-    """The any-angle optimum's length (m) on the scenario's known map, keeping ``radius`` (m)
-    from the obstacles; None when there is no such path."""
+def optimum_length(scenario: Any, radius: float, true_map: bool = False) -> float | None:
+    """The any-angle optimum's length (m) on the scenario's known map (``true_map``: with its
+    unknown boxes too, the shortest way that exists), keeping ``radius`` (m) from the
+    obstacles; None when there is no such path."""
     from ghho_jax.reference.anyangle import anyangle
 
     gm = scenario.grid_map
-    _, length = anyangle(gm.occupancy, tuple(scenario.start), tuple(scenario.goal),
+    occ = scenario.true_occupancy() if true_map else gm.occupancy
+    _, length = anyangle(occ, tuple(scenario.start), tuple(scenario.goal),
                          radius=radius / gm.resolution)
     return None if not (length < float("inf")) else length * gm.resolution
 
@@ -32,7 +34,7 @@ class Optima:
     processes would also split the optima over cores, but a spawned worker re-imports the
     caller's main module, which breaks scripts without a ``__main__`` guard.)"""
 
-    def __init__(self, scenarios: Sequence[Any], radius: float):
+    def __init__(self, scenarios: Sequence[Any], radius: float, true_map: bool = False):
         from concurrent.futures import ThreadPoolExecutor
 
         self._keys: dict[int, int] = {}
@@ -43,15 +45,15 @@ class Optima:
                 distinct.append(sc)
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="ghho_jax-optima")
-        self._future = self._pool.submit(self._run, distinct, radius)
+        self._future = self._pool.submit(self._run, distinct, radius, true_map)
         self._pool.shutdown(wait=False)
 
-    def _run(self, scenarios: list, radius: float) -> list:
+    def _run(self, scenarios: list, radius: float, true_map: bool) -> list:
         out = []
         for sc in scenarios:
             if self._stop.is_set():      # close(): the caller failed, nobody will read them
                 break
-            out.append(optimum_length(sc, radius))
+            out.append(optimum_length(sc, radius, true_map))
         return out
 
     def close(self) -> None:
@@ -60,6 +62,18 @@ class Optima:
 
     def get(self, scenario: Any) -> float | None:
         return self._future.result()[self._keys[id(scenario)]]
+
+
+def add_true_optimum(row: dict[str, Any], length: float | None, v_max: float) -> dict[str, Any]:
+    """``row`` with ``true_optimum`` (m: the any-angle optimum on the true map, unknown boxes
+    included) and ``time_over_true_optimum`` (time to goal over its length / v_max; reached
+    episodes only). The known map's optimum ignores the detours that the boxes force on anyone;
+    this one is the shortest way that exists, which a robot that must discover the boxes cannot
+    be expected to drive either: the two bracket a fair reference."""
+    row["true_optimum"] = length
+    row["time_over_true_optimum"] = (row["time_s"] / (length / v_max)
+                                     if row.get("reached") and length else None)
+    return row
 
 
 @dataclasses.dataclass
@@ -111,10 +125,11 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
              backend: str = "kinematic", overrides: dict[str, Any] | None = None,
              global_algo: str | None = None, global_config: dict[str, Any] | None = None,
              max_steps: int | None = None, traces: bool = False, devices: int | None = None,
-             optimum: bool = True) -> Evaluation:
+             optimum: bool = True, true_optimum: bool = False) -> Evaluation:
     """Run ``planner`` on ``scenarios`` (one, or one per seed) for ``seeds`` and summarise
     (:func:`ghho_jax.nav.navigate.navigate` takes the same arguments). ``optimum``: also compute
-    each scenario's any-angle optimum and the time over it."""
+    each scenario's any-angle optimum and the time over it; ``true_optimum``: also the optimum
+    with the unknown boxes (the shortest way that exists; :func:`add_true_optimum`)."""
     from ghho_jax.nav.navigate import controller_config, scenario_list
     from ghho_jax.versions import package_versions
 
@@ -123,13 +138,15 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         scs = scenario_list(scenarios, len(seeds))
         radius = controller_config(planner, profile or scs[0].profile, overrides).radius
         optima = Optima(scs, radius)
+    true = Optima(scs, radius, true_map=True) if optimum and true_optimum and len(seeds) else None
     try:
         res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
                        overrides=overrides, global_algo=global_algo, global_config=global_config,
                        max_steps=max_steps, traces=traces, devices=devices)
     except BaseException:
-        if optima is not None:
-            optima.close()
+        for o in (optima, true):
+            if o is not None:
+                o.close()
         raise
     cfg = res.config
     rows = []
@@ -140,6 +157,8 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
             row["optimum"] = opt
             row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
                                         if row["reached"] and opt else None)
+        if true is not None:
+            add_true_optimum(row, true.get(sc), cfg.dwa.v_max)
         rows.append(row)
     return Evaluation(planner=planner, profile=profile, backend=backend, seeds=list(res.seeds),
                       rows=rows, summary=summarise(rows),

@@ -171,3 +171,15 @@ def test_the_public_evaluate_api_rows_summary_and_json():
     assert d["rows"][1]["seed"] == 1 and d["config"]["dwa"]["v_max"] == v_max
     cols = ev.to_frame()
     assert list(cols["seed"]) == [0, 1]
+
+
+def test_evaluate_gives_the_time_over_the_true_map_optimum_too():
+    """With door 1 closed by an unknown box the shortest way that exists runs through door 2:
+    the true-map optimum is longer than the known map's and the time over it smaller."""
+    import ghho_jax
+
+    sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]])
+    r = ghho_jax.evaluate(sc, "ghho-dwa-replan", [0], profile="qbot2e", global_algo="anyangle",
+                          true_optimum=True).rows[0]
+    assert r["reached"] and r["true_optimum"] > r["optimum"] + 0.5
+    assert r["time_over_true_optimum"] < r["time_over_optimum"]

@@ -148,3 +148,38 @@ def test_merge_joins_chunks_of_seeds_and_counts_distinct_episodes(tmp_path, caps
     assert "2/3 (2 distinct)" in text
     with pytest.raises(InputError, match="two chunks"):
         main(["merge", str(tmp_path / "again"), str(tmp_path / "c0"), str(tmp_path / "c0")])
+
+
+def test_true_optimum_is_added_to_a_stored_random_batch(tmp_path, capsys):
+    """``nav_suites true-optimum FILE`` makes the file's scenarios again from its command and adds
+    the optimum on the true map (unknown boxes included), never shorter than the known map's, and
+    the time over it; the summary is recomputed."""
+    from ghho_jax.api import optimum_length
+    from ghho_jax.nav.stats import summarise
+    from ghho_jax.scenarios import random_scenario
+    from ghho_jax.suites.nav_suites import main
+
+    gm = load_map("movingai:room-32-32-4")
+    rows = []
+    for seed in (20000, 20001):
+        known = optimum_length(random_scenario(gm, seed, profile="qbot2e"), 0.176)
+        rows.append({"seed": seed, "reached": True, "collision": False, "way": True, "steps": 10,
+                     "replans": 0, "length": 40.0, "time_s": 80.0, "gap": 0.1,
+                     "failure": "reached", "optimum": known,
+                     "time_over_optimum": 80.0 / (known / 0.7)})
+    f = tmp_path / "room-32-32-4__ghho-dwa-replan__qbot2e__kinematic.json"
+    f.write_text(json.dumps(
+        {"name": "room-32-32-4", "planner": "ghho-dwa-replan", "profile": "qbot2e",
+         "backend": "kinematic", "seeds": [20000, 20001], "episodes": rows,
+         "summary": summarise(rows), "config": {"dwa": {"radius": 0.176, "v_max": 0.7}},
+         "command": "python -m ghho_jax.suites.nav_suites random --maps movingai:room-32-32-4 "
+                    "--n 2 --seed0 20000 --planners ghho-dwa-replan --profile qbot2e"}))
+    assert main(["true-optimum", str(f)]) == 0
+    p = json.loads(f.read_text())
+    for r in p["episodes"]:
+        sc = random_scenario(gm, r["seed"], profile="qbot2e")
+        assert r["true_optimum"] == optimum_length(sc, 0.176, true_map=True)
+        assert r["true_optimum"] >= r["optimum"] - 1e-9
+        assert r["time_over_true_optimum"] == pytest.approx(80.0 / (r["true_optimum"] / 0.7))
+    assert p["summary"] == summarise(p["episodes"])
+    assert "time_over_true_optimum" in p["summary"]

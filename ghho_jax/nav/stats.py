@@ -68,8 +68,9 @@ def summarise(rows: list[dict[str, Any]], *, exclude_no_way: bool = True) -> dic
     reached = [r for r in rated if r["reached"]]
     for key in ("time_s", "length", "turns", "smoothness", "min_clearance"):
         out[key] = mean_interval([r.get(key) for r in reached])
-    if any(r.get("time_over_optimum") is not None for r in reached):
-        out["time_over_optimum"] = mean_interval([r.get("time_over_optimum") for r in reached])
+    for key in ("time_over_optimum", "time_over_true_optimum"):
+        if any(r.get(key) is not None for r in reached):
+            out[key] = mean_interval([r.get(key) for r in reached])
     gaps = np.asarray([r["gap"] for r in rows if r.get("gap") is not None], float)
     out["gap"] = ({"median": float(np.median(gaps)), "p1": float(np.percentile(gaps, 1)),
                    "min": float(gaps.min())} if len(gaps) else None)

@@ -20,6 +20,10 @@ could not be made, the config, the seeds and the package versions. A batch whose
 not run again (delete it to rerun). The table printed at the end is ``docs``-ready markdown.
 ``merge OUT DIR...`` joins the files of one batch run in chunks of seeds (``--seed0``/``--seeds``
 or ``--n`` per chunk, each chunk in its own folder) into one file per batch in ``OUT``.
+``--true-optimum`` (or ``true-optimum FILE...`` on stored files) also gives every episode the
+time over the optimum on the true map, unknown boxes included (``time_over_true_optimum``;
+the table shows its median as "true map"): the known map's optimum ignores the detours that the
+boxes force on anyone, the true map's is the shortest way that exists.
 """
 from __future__ import annotations
 
@@ -61,7 +65,7 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
     t0 = time.perf_counter()
     ev = evaluate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
                   overrides=overrides, global_algo=args.global_algo, traces=args.backend != "kinematic",
-                  devices=args.devices)
+                  devices=args.devices, true_optimum=getattr(args, "true_optimum", False))
     payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
                "overrides": overrides, **ev.to_json(), "episodes": ev.to_json()["rows"],
                "scenarios_not_made": list(failed), "wall_s": time.perf_counter() - t0,
@@ -89,6 +93,8 @@ def table(payloads: list[dict]) -> str:
         same = f" ({distinct} distinct)" if distinct < s["rated"] else ""
         touch = f"; {s['contacts']} not at fault" if s.get("contacts") else ""
         tto = (s.get("time_over_optimum") or {}).get("median")
+        ttt = (s.get("time_over_true_optimum") or {}).get("median")
+        true = f" (true map {ttt:.3f})" if ttt is not None else ""
         gap = s.get("gap") or {}
         classes = ", ".join(f"{k} {v}" for k, v in s["classes"].items() if k != "reached")
         who = f"| {p['name']} | {p['planner']} | {p.get('profile')}, {p.get('backend')} "
@@ -96,7 +102,7 @@ def table(payloads: list[dict]) -> str:
             f"{who}| {s['reached']}/{s['rated']} = "
             f"{100 * (s['reached_rate'] or 0):.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]{same} | "
             f"{s['collision']} ({100 * (s['collision_rate'] or 0):.2f}%){touch} | {s['no_way_scenarios']} | "
-            f"{classes or '-'} | {tto:.3f} | {gap.get('median', float('nan')):.3f} / "
+            f"{classes or '-'} | {tto:.3f}{true} | {gap.get('median', float('nan')):.3f} / "
             f"{gap.get('p1', float('nan')):.3f} | {p['wall_s']:.0f}{mark} |"
             if tto is not None else
             f"{who}| {s['reached']}/{s['rated']}{same} | {s['collision']}{touch} | "
@@ -234,6 +240,49 @@ def merge(argv) -> int:
     return 0
 
 
+def true_optimum(argv) -> int:
+    """``true-optimum FILE [FILE ...]``: add each episode's ``true_optimum`` and
+    ``time_over_true_optimum`` (:func:`ghho_jax.api.add_true_optimum`) to stored batch files,
+    the scenarios made again from the file's own command (the same seeds make the same
+    scenarios), and the summary recomputed."""
+    from ghho_jax.api import add_true_optimum, optimum_length
+    from ghho_jax.maps import builtin_names, builtin_scenario, load_map
+    from ghho_jax.nav.stats import summarise
+    from ghho_jax.scenarios import get_scenario, random_scenario
+
+    ap = argparse.ArgumentParser(prog="nav_suites true-optimum")
+    ap.add_argument("files", nargs="+")
+    for f in ap.parse_args(argv).files:
+        path = pathlib.Path(f)
+        p = json.loads(path.read_text())
+        cmd = _tokens(p.get("command"))
+        given = build_parser().parse_known_args(cmd[cmd.index("random") if "random" in cmd else
+                                                   cmd.index("named"):])[0]
+        cfg = p["config"]["dwa"]
+        if given.suite == "random":
+            m = next((m for m in given.maps
+                      if pathlib.Path(m.removeprefix(MOVINGAI_PREFIX)).stem == p["name"]), None)
+            if m is None:
+                raise InputError("file", f, f"its command has no map named {p['name']}")
+            gm = builtin_scenario(m).grid_map if m in builtin_names() else load_map(m)
+            scen = lambda seed: random_scenario(gm, seed, n_unknown=given.unknown,
+                                                n_moving=given.moving, profile=given.profile)
+        else:
+            named = get_scenario(p["name"])
+            scen = lambda seed: named
+        lengths: dict[int, float | None] = {}
+        for row in p["episodes"]:
+            key = row["seed"] if given.suite == "random" else 0
+            if key not in lengths:
+                lengths[key] = optimum_length(scen(row["seed"]), cfg["radius"], true_map=True)
+            add_true_optimum(row, lengths[key], cfg["v_max"])
+        p["summary"] = summarise(p["episodes"])
+        _write(path, p)
+        print(f"{path}: {len(p['episodes'])} episodes, median time over the true-map optimum "
+              f"{(p['summary'].get('time_over_true_optimum') or {}).get('median')}")
+    return 0
+
+
 def classes_figure(argv) -> int:
     """``classes DIR [DIR ...] --png FILE``: one stacked bar per batch file, its episodes split by
     failure class (:data:`ghho_jax.dwa.controller.FAILURES`), as a figure."""
@@ -281,11 +330,20 @@ def main(argv=None) -> int:
         return classes_figure(argv[1:])
     if argv[:1] == ["merge"]:
         return merge(argv[1:])
+    if argv[:1] == ["true-optimum"]:
+        return true_optimum(argv[1:])
+    args = build_parser().parse_args(argv)
+    return run(args, argv)
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("suite", choices=["random", "named", "table", "classes", "merge"],
+    ap.add_argument("suite", choices=["random", "named", "table", "classes", "merge",
+                                      "true-optimum"],
                     help="table DIR... [--docs]: the table of the batch files in the folders; "
                          "classes DIR... --png FILE: their failure classes as a figure; "
-                         "merge OUT DIR...: chunks of one batch joined")
+                         "merge OUT DIR...: chunks of one batch joined; true-optimum FILE...: "
+                         "the true-map optimum added to stored batch files")
     ap.add_argument("--maps", nargs="+", default=["paper-50"], help="random: built-in names or map files")
     ap.add_argument("--n", type=int, default=100, help="random: scenarios per map")
     ap.add_argument("--seed0", type=int, default=10000, help="first scenario / GHHO seed")
@@ -300,7 +358,12 @@ def main(argv=None) -> int:
     ap.add_argument("--set", default=None, help="JSON object of controller / DWA overrides")
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--out", default="results/nav")
-    args = ap.parse_args(argv)
+    ap.add_argument("--true-optimum", action="store_true",
+                    help="also the time over the optimum on the true map (unknown boxes included)")
+    return ap
+
+
+def run(args, argv) -> int:
     # the command that reproduces the batch files: the script's own when run as one
     args.command = (shlex.join(sys.argv) if argv is None else
                     "python -m ghho_jax.suites.nav_suites " + shlex.join(argv))
