@@ -64,16 +64,23 @@ class Optima:
         return self._future.result()[self._keys[id(scenario)]]
 
 
+def add_optimum(row: dict[str, Any], length: float | None, v_max: float,
+                key: str = "optimum") -> dict[str, Any]:
+    """``row`` with ``key`` (m, the optimum's length) and ``time_over_<key>`` (time to goal over
+    length / v_max; reached episodes only)."""
+    row[key] = length
+    row[f"time_over_{key}"] = (row["time_s"] / (length / v_max)
+                               if row.get("reached") and length else None)
+    return row
+
+
 def add_true_optimum(row: dict[str, Any], length: float | None, v_max: float) -> dict[str, Any]:
     """``row`` with ``true_optimum`` (m: the any-angle optimum on the true map, unknown boxes
-    included) and ``time_over_true_optimum`` (time to goal over its length / v_max; reached
-    episodes only). The known map's optimum ignores the detours that the boxes force on anyone;
-    this one is the shortest way that exists, which a robot that must discover the boxes cannot
-    be expected to drive either: the two bracket a fair reference."""
-    row["true_optimum"] = length
-    row["time_over_true_optimum"] = (row["time_s"] / (length / v_max)
-                                     if row.get("reached") and length else None)
-    return row
+    included) and ``time_over_true_optimum`` (:func:`add_optimum`). The known map's optimum
+    ignores the detours that the boxes force on anyone; this one is the shortest way that exists,
+    which a robot that must discover the boxes cannot be expected to drive either: the two
+    bracket a fair reference."""
+    return add_optimum(row, length, v_max, "true_optimum")
 
 
 @dataclasses.dataclass
@@ -133,12 +140,13 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     from ghho_jax.nav.navigate import controller_config, scenario_list
     from ghho_jax.versions import package_versions
 
-    optima = None
+    optima = true = None
     if optimum and len(seeds) > 0:     # started first: they run beside the episodes (Optima)
         scs = scenario_list(scenarios, len(seeds))
         radius = controller_config(planner, profile or scs[0].profile, overrides).radius
         optima = Optima(scs, radius)
-    true = Optima(scs, radius, true_map=True) if optimum and true_optimum and len(seeds) else None
+        if true_optimum:
+            true = Optima(scs, radius, true_map=True)
     try:
         res = navigate(scenarios, planner, list(seeds), profile=profile, backend=backend,
                        overrides=overrides, global_algo=global_algo, global_config=global_config,
@@ -152,11 +160,8 @@ def evaluate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     rows = []
     for sc, row in zip(res.scenarios, res.episodes):
         row = dict(row)
-        if optimum:
-            opt = optima.get(sc)
-            row["optimum"] = opt
-            row["time_over_optimum"] = (row["time_s"] / (opt / cfg.dwa.v_max)
-                                        if row["reached"] and opt else None)
+        if optima is not None:
+            add_optimum(row, optima.get(sc), cfg.dwa.v_max)
         if true is not None:
             add_true_optimum(row, true.get(sc), cfg.dwa.v_max)
         rows.append(row)

@@ -315,17 +315,19 @@ def _segment_square_distance(a: np.ndarray, b: np.ndarray, lo: np.ndarray) -> np
     return segment_square_distance(a[:, None, :], b[:, None, :], lo[None, :, :])
 
 
-def path_clearance(occupancy: np.ndarray, points: Any, *, chunk: int = 256) -> float:
+def path_clearance(occupancy: np.ndarray, points: Any, *, limit: float | None = None,
+                   chunk: int = 256) -> float:
     """Exact minimum Euclidean distance (cells) between a polyline and the blocked set.
 
     The blocked set is the union of blocked squares and everything outside the map. A single point
-    is a valid polyline. Host side (NumPy)."""
+    is a valid polyline. With ``limit``, exact wherever it is at most ``limit`` and above it
+    elsewhere (:func:`segments_clearance`). Host side (NumPy)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) == 0:
         raise InputError("points", pts.shape, "path has no points")
     a = pts[:-1] if len(pts) > 1 else pts
     b = pts[1:] if len(pts) > 1 else pts
-    return float(segments_clearance(occupancy, a, b, chunk=chunk).min())
+    return float(segments_clearance(occupancy, a, b, limit=limit, chunk=chunk).min())
 
 
 def segments_clearance(occupancy: np.ndarray, a: Any, b: Any, *, limit: float | None = None,

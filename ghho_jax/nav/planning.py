@@ -190,7 +190,7 @@ class Replanner:
         cfg = self.cfg
         out: list[Any] = [KEEP] * len(requests)
         todo = []          # (j, known map, start cell, goal cell, seed, robot xy)
-        for j, (i, robot, sensed, _t) in enumerate(requests):
+        for j, (i, robot, sensed, t) in enumerate(requests):
             sc = self.scenarios[i]
             gm = sc.grid_map
             self.calls[i] += 1
@@ -203,7 +203,7 @@ class Replanner:
                 out[j] = None
                 continue
             if cfg.avoid_discs > 0:
-                known, start = self._without_discs(i, occ, known, start, goal, robot, _t)
+                known, start = self._with_disc_sweeps(i, occ, known, start, goal, robot, t)
             todo.append((j, known, start, goal, self.seeds[i] + 7919 * int(self.calls[i]),
                          np.asarray(robot[:2], float)))
         for margin in (cfg.plan_margin, TIGHT_MARGIN):
@@ -225,10 +225,11 @@ class Replanner:
             self.failed[requests[j][0]] += 1
         return out
 
-    def _without_discs(self, i, occ, known, start, goal, robot, t):
+    def _with_disc_sweeps(self, i, occ, known, start, goal, robot, t):
         """Option ``avoid_discs``: ``(map, start cell)`` with the sweeps of the discs near the
-        robot now or at an earlier replan blocked, where that leaves a start cell near the robot
-        and a way (exact, the robot radius) to the goal; else ``(known, start)`` unchanged."""
+        robot now or at an earlier replan blocked, where that leaves a start cell next to the
+        robot's (at most a diagonal step away) and a way (exact, the robot radius) to the goal;
+        else ``(known, start)`` unchanged."""
         sc = self.scenarios[i]
         gm = sc.grid_map
         self.avoid[i] |= near_discs(sc, robot[:2], t, self.cfg.avoid_discs)
@@ -237,7 +238,7 @@ class Replanner:
         blocked = occ | disc_sweeps(sc, sorted(self.avoid[i]))
         s2 = _start_cell(blocked, gm, robot[:2], self.cfg.radius / gm.resolution)
         if (s2 is None or blocked[goal[1], goal[0]]
-                or np.hypot(s2[0] - start[0], s2[1] - start[1]) > 1.5
+                or max(abs(s2[0] - start[0]), abs(s2[1] - start[1])) > 1
                 or no_way(blocked, gm, s2, goal, self.cfg.radius)):
             return known, start
         return GridMap(blocked, gm.resolution, gm.origin, gm.name), s2

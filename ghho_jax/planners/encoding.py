@@ -780,8 +780,7 @@ def path_ok(occupancy: np.ndarray, index: GridIndex, path: np.ndarray, clearance
     clearance >= ``clearance`` (:func:`ghho_jax.geometry.path_clearance`)."""
     path = np.asarray(path, np.float64)
     if clearance > 0:
-        a, b = (path[:-1], path[1:]) if len(path) > 1 else (path, path)
-        return bool(segments_clearance(occupancy, a, b, limit=clearance).min() >= clearance)
+        return bool(path_clearance(occupancy, path, limit=clearance) >= clearance)
     if len(path) < 2:
         return bool(polyline_free(index, np.concatenate([path, path])))
     return bool(polyline_free(index, path))

@@ -45,6 +45,18 @@ def _write(path: pathlib.Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+def suite_map(m: str):
+    """The grid map of a ``--maps`` entry (built-in name, ``movingai:NAME`` or file)."""
+    from ghho_jax.maps import builtin_names, builtin_scenario, load_map
+
+    return builtin_scenario(m).grid_map if m in builtin_names() else load_map(m)
+
+
+def suite_name(m: str) -> str:
+    """The suite name (batch file prefix) of a ``--maps`` entry: the map's stem."""
+    return pathlib.Path(m.removeprefix(MOVINGAI_PREFIX)).stem
+
+
 def batch_tag(name: str, planner: str, profile: str, backend: str) -> str:
     """A batch file's name (without ``.json``): suite, planner, robot, backend."""
     return f"{name}__{planner}__{profile}__{backend}".replace("/", "_")
@@ -246,7 +258,6 @@ def true_optimum(argv) -> int:
     the scenarios made again from the file's own command (the same seeds make the same
     scenarios), and the summary recomputed."""
     from ghho_jax.api import add_true_optimum, optimum_length
-    from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.nav.stats import summarise
     from ghho_jax.scenarios import get_scenario, random_scenario
 
@@ -260,11 +271,10 @@ def true_optimum(argv) -> int:
                                                    cmd.index("named"):])[0]
         cfg = p["config"]["dwa"]
         if given.suite == "random":
-            m = next((m for m in given.maps
-                      if pathlib.Path(m.removeprefix(MOVINGAI_PREFIX)).stem == p["name"]), None)
+            m = next((m for m in given.maps if suite_name(m) == p["name"]), None)
             if m is None:
                 raise InputError("file", f, f"its command has no map named {p['name']}")
-            gm = builtin_scenario(m).grid_map if m in builtin_names() else load_map(m)
+            gm = suite_map(m)
             scen = lambda seed: random_scenario(gm, seed, n_unknown=given.unknown,
                                                 n_moving=given.moving, profile=given.profile)
         else:
@@ -364,12 +374,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args, argv) -> int:
-    # the command that reproduces the batch files: the script's own when run as one
-    args.command = (shlex.join(sys.argv) if argv is None else
-                    "python -m ghho_jax.suites.nav_suites " + shlex.join(argv))
+    # the command that reproduces the batch files
+    args.command = "python -m ghho_jax.suites.nav_suites " + shlex.join(argv)
     from ghho_jax.batch import use_cpu_cores
     from ghho_jax.compile_cache import enable
-    from ghho_jax.maps import builtin_names, builtin_scenario, load_map
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
 
     use_cpu_cores()     # one JAX device per CPU core, as the CLI does
@@ -379,11 +387,11 @@ def run(args, argv) -> int:
     payloads = []
     if args.suite == "random":
         for m in args.maps:
-            gm = builtin_scenario(m).grid_map if m in builtin_names() else load_map(m)
+            gm = suite_map(m)
             made, failed = random_scenarios(gm, range(args.seed0, args.seed0 + args.n),
                                             n_unknown=args.unknown, n_moving=args.moving,
                                             profile=args.profile)
-            name = pathlib.Path(m.removeprefix(MOVINGAI_PREFIX)).stem   # file names as before
+            name = suite_name(m)
             for planner in args.planners:
                 payloads.append(run_batch(name, made, [sc.seed for sc in made], planner, args, out,
                                           failed))
