@@ -125,6 +125,28 @@ def test_results_only_run_equals_the_traced_run_and_a_batch_equals_its_episodes(
     assert int(alone.traces["valid"][0].sum()) == alone.episodes[0]["steps"]
 
 
+def test_identical_episodes_run_once_and_each_seed_gets_its_row():
+    from ghho_jax.nav.navigate import distinct_episodes
+
+    sc = rooms([(1.65, 0.7)], moving=[[40, 5, 40, 35, 0.3, 0.25, 0.0]])
+    other = dataclasses.replace(sc, goal=(52, 35), name="rooms-2")
+    batch = navigate([sc, other, sc], "ghho-dwa", [3, 4, 5], global_algo="anyangle")
+    alone = [navigate(s, "ghho-dwa", [seed], global_algo="anyangle")
+             for s, seed in ((sc, 3), (other, 4), (sc, 5))]
+    keys = ("seed", "reached", "failure", "steps", "time_s", "length", "min_clearance", "turns")
+    for row, one in zip(batch.episodes, alone):
+        assert {k: row[k] for k in keys} == {k: one.episodes[0][k] for k in keys}
+    for i in (0, 2):
+        assert np.array_equal(batch.traces["x"][i][batch.traces["valid"][i]],
+                              alone[i].traces["x"][0][alone[i].traces["valid"][0]])
+    r = [batch.routes[i] for i in range(3)]
+    from ghho_jax.dwa import controller as ctl
+    routes = [ctl.make_route(np.asarray(p)) for p in r]
+    starts = np.zeros((3, 5))
+    assert list(distinct_episodes([sc, other, sc], routes, starts, [True] * 3)) == [0, 1, 0]
+    assert distinct_episodes([sc, other], routes[:2], starts[:2], [True] * 2) is None
+
+
 def test_replay_reproduces_every_decision_through_a_replan():
     sc = rooms([(1.65, 0.7), (0.3, 0.7)], boxes=[[29, 16, 33, 24]])
     res = navigate(sc, "ghho-dwa-replan", [0], global_algo="anyangle")

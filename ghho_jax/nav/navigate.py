@@ -210,10 +210,21 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
     starts = np.stack([setup.start_pose(sc, None if r is None or int(r.n) < 2 else np.asarray(r.pts[1]))
                        for sc, r in zip(scs, routes)])
     filler = [r if r is not None else setup.goal_route(sc) for sc, r in zip(scs, routes)]
+    active = np.array([r is not None for r in routes])
+    full_n, full_active = n, active
+    # Without replanning an episode is a function of its scenario, route and start alone (the
+    # seed only enters through the global plan): each distinct one is run once
+    inverse = distinct_episodes(scs, filler, starts, active) if not cfg.replan else None
+    if inverse is not None:
+        first = np.unique(inverse, return_index=True)[1]
+        scs_run = [scs[i] for i in first]
+        filler, starts, active = [filler[i] for i in first], starts[first], active[first]
+        n = len(first)
+    else:
+        scs_run = scs
     size = max(int(r.pts.shape[0]) for r in filler)
     stacked = ctl.stack_routes(filler, size)
-    world = setup.batch_world(scs)
-    active = np.array([r is not None for r in routes])
+    world = setup.batch_world(scs_run)
     t1 = time.perf_counter()
     note = ""
     if planner in ("hho", "ghho"):
@@ -245,8 +256,10 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         else:
             from ghho_jax.nav.physics import run_physics
 
-            out, note = run_physics(cfg, scs, world, stacked, starts, max_steps, backend=backend,
-                                    replanner=replanner, active=active)
+            out, note = run_physics(cfg, scs_run, world, stacked, starts, max_steps,
+                                    backend=backend, replanner=replanner, active=active)
+    if inverse is not None:
+        out, n, active = expand(out, inverse), full_n, full_active
     timings["episodes_s"] = time.perf_counter() - t1
     ways = episode_ways(scs, cfg.radius, out, active) if check_way else [None] * n
     rows = episode_rows(scs, cfg, planner, seeds, out, plans, reasons, ways, active)
@@ -259,6 +272,31 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
                     for log in out["route_log"]],
         traces=tr, wall_s=time.perf_counter() - t0, timings=timings, note=note)
     return res
+
+
+def distinct_episodes(scs, routes, starts, active) -> np.ndarray | None:
+    """Index of each episode's first identical one among those (same scenario object, route,
+    start pose and activity) as ``np.unique``'s inverse; None when all are distinct."""
+    keys: dict[Any, int] = {}
+    inv = np.empty(len(scs), np.int64)
+    for i, (sc, r) in enumerate(zip(scs, routes)):
+        k = (id(sc), bool(active[i]), np.asarray(starts[i]).tobytes(),
+             np.asarray(r.pts[:int(r.n)]).tobytes())
+        inv[i] = keys.setdefault(k, len(keys))
+    return None if len(keys) == len(scs) else inv
+
+
+def expand(out: Any, inverse: np.ndarray) -> Any:
+    """The result of the distinct episodes (:func:`distinct_episodes`) spread back to every
+    episode: arrays and lists indexed by episode are gathered, anything else is kept."""
+    m = int(inverse.max()) + 1
+    if isinstance(out, dict):
+        return {k: expand(v, inverse) for k, v in out.items()}
+    if isinstance(out, np.ndarray) and out.ndim and out.shape[0] == m:
+        return out[inverse]
+    if isinstance(out, list) and len(out) == m:
+        return [out[j] for j in inverse]
+    return out
 
 
 def episode_rows(scs, cfg, planner, seeds, out, plans, reasons, ways, active) -> list[dict[str, Any]]:

@@ -55,6 +55,11 @@ def _call(algo: str, grid_map: GridMap, starts, goals, seeds, config) -> list[An
 _CACHE: dict[Any, Any] = {}
 
 
+def clear_cache() -> None:
+    """Forget the memoised global plans of :func:`plan_paths` (e.g. between two configs)."""
+    _CACHE.clear()
+
+
 def _each_form(algo: str):
     from ghho_jax.planning import get_planner_each
 
