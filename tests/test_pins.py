@@ -16,7 +16,7 @@ def test_ghho_lengths_are_pinned():
 
     sc = builtin_scenario("paper-20")
     r = get_planner("ghho")(sc.grid_map, sc.start, sc.goal, seeds=[0, 1], config={"iterations": 40})
-    assert [p.length for p in r] == pytest.approx([28.604976363645104, 29.433403488391296], rel=1e-9)
+    assert [p.length for p in r] == pytest.approx([30.2355397746595, 29.012617216398702], rel=1e-9)
 
 
 def test_a_navigation_episode_is_pinned():

@@ -47,10 +47,8 @@ feasible solution space"), column encoding: :func:`mutate_rows`. A dimension *fa
 its two segments collides (a vertex on a blocked cell makes both collide). Only failed dimensions
 are re-drawn, among the rows of their own slice; ``pool="both"`` (default): the rows whose two
 segments are free given the neighbours' current rows (else the rows free from the left neighbour,
-else the free cells of the slice); ``pool="free"``: the free cells of the slice. GHHO's default
-``pick="nearest"`` takes the pooled row nearest to the gene (the smallest adjustment back to
-feasibility); ``"random"`` (this function's default, the baselines' re-draw) draws uniformly in
-the pool.
+else the free cells of the slice); ``pool="free"``: the free cells of the slice. ``pick="random"``
+(default) draws uniformly in the pool, ``"nearest"`` takes the pooled row nearest to the gene.
 Even and odd dimensions are re-drawn in turn (red-black: two neighbours never move at once, so a
 re-drawn dimension's segments are free as tested) and the two passes repeat until the hawk is
 feasible or ``rounds`` pairs of passes are done. A hawk still infeasible after that is reported

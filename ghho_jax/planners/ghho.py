@@ -23,14 +23,14 @@ is :mod:`ghho_jax.planners.hho`; the improvement-specific operators are in
    population, the besiege/exploration result, Y and Z of the dives) is mutated before its
    fitness is computed. Column encoding (the paper's):
    :func:`ghho_jax.planners.encoding.mutate_rows` re-draws only the failed dimensions (a
-   colliding segment) to the row nearest the gene among the rows of their column that make
-   both segments free (else those free from the left neighbour, else the free cells), even and
-   odd dimensions in turn, up to 4 pairs of passes (16 for the initial population); a move it
-   cannot make feasible is discarded. "Adjusts the solution ... so that it returns to the
-   feasible solution space" is read as the smallest such adjustment (``mutation_pick="nearest"``);
-   a uniform draw in the same rows (``"random"``) zigzags where few rows are blocked, e.g. 31 m
-   paths on ``lab`` with the robot's clearance against a 6.7 m column optimum (docs/global.md).
-   Other encodings: :func:`ghho_jax.planners.encoding.repair_many`.
+   colliding segment), uniformly among the rows of their column that make both segments free
+   (else those free from the left neighbour, else the free cells), even and odd dimensions in
+   turn, up to 4 pairs of passes (16 for the initial population); a move it cannot make
+   feasible is discarded. Other encodings: :func:`ghho_jax.planners.encoding.repair_many`.
+   The named option ``mutation_pick="nearest"`` moves the dimension to the pooled row nearest
+   the gene instead (the smallest adjustment back to feasibility): much shorter paths where few
+   rows are blocked (``lab`` with the robot's clearance: 1.08x against 1.74x the optimum), but
+   the paper robot's fusion reaches less often on the named scenarios (docs/global.md).
 
 Genes are row offsets from the straight start-goal line (``column_relative=True``, the default
 of every population planner; the paper does not say what a gene is measured from).
@@ -43,10 +43,8 @@ Planners defined here (named in :mod:`ghho_jax.registry`)
   exact any-angle refinement (``refine``, :func:`ghho_jax.planners.encoding.refine`) of its 8
   best distinct final hawks and of the A* route (``refine_astar``), and the exact any-angle
   search through the corners within ``refine_band`` (12) cells of them; host-side, the raw GHHO
-  path is kept in ``extra["raw"]`` and the refinement time is added to ``time_s``. It keeps the
-  uniform re-draw of the mutation (``mutation_pick="random"``), the setting its navigation
-  suites were measured with: its paths come from the refinement, and the pick leaves their
-  lengths unchanged (docs/global.md). Any ``config`` key overrides the preset.
+  path is kept in ``extra["raw"]`` and the refinement time is added to ``time_s``. Any
+  ``config`` key overrides the preset.
 """
 from __future__ import annotations
 
@@ -61,8 +59,7 @@ def default_params():
 
 
 FAITHFUL = {"chaotic_init": True, "segmented": True, "mutation": True}
-IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 12.0,
-            "mutation_pick": "random"}
+IMPROVED = {"refine": True, "refine_top": 8, "refine_astar": True, "refine_band": 12.0}
 
 
 def plan(grid_map, start, goal, *, seeds, config=None):

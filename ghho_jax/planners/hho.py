@@ -54,7 +54,7 @@ class HHOParams:
     segmented: bool = False
     mutation: bool = False
     mutation_pool: str = "both"      # rows a failed dimension is re-drawn among (encoding module)
-    mutation_pick: str = "nearest"   # "nearest" to the gene in the pool | "random" in the pool
+    mutation_pick: str = "random"    # "random" in the pool | "nearest" to the gene (encoding)
     mutation_rounds: int = 4         # red-black pass pairs before a hawk counts as not fixed
     mutation_init_rounds: int = 16   # ... for the initial population
     mutation_tries: int = 8          # waypoint encoding: random re-draws per unit

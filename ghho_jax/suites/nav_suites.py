@@ -74,12 +74,15 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
     if path.exists():
         return json.loads(path.read_text())
     overrides = json.loads(args.set) if args.set else {}
+    gset = json.loads(args.global_set) if getattr(args, "global_set", None) else {}
     t0 = time.perf_counter()
     ev = evaluate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
-                  overrides=overrides, global_algo=args.global_algo, traces=args.backend != "kinematic",
-                  devices=args.devices, true_optimum=getattr(args, "true_optimum", False))
+                  overrides=overrides, global_algo=args.global_algo, global_config=gset or None,
+                  traces=args.backend != "kinematic", devices=args.devices,
+                  true_optimum=getattr(args, "true_optimum", False))
     payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
-               "overrides": overrides, **ev.to_json(), "episodes": ev.to_json()["rows"],
+               "overrides": overrides, "global_config": gset, **ev.to_json(),
+               "episodes": ev.to_json()["rows"],
                "scenarios_not_made": list(failed), "wall_s": time.perf_counter() - t0,
                "note": ev.result.note,
                "command": getattr(args, "command", None) or " ".join(sys.argv)}
@@ -366,6 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--backend", default="kinematic", choices=["kinematic", "native", "mjx"])
     ap.add_argument("--global-algo", default=None)
     ap.add_argument("--set", default=None, help="JSON object of controller / DWA overrides")
+    ap.add_argument("--global-set", default=None,
+                    help="JSON object of global-planner config overrides (e.g. GHHO options)")
     ap.add_argument("--devices", type=int, default=None)
     ap.add_argument("--out", default="results/nav")
     ap.add_argument("--true-optimum", action="store_true",
