@@ -44,7 +44,7 @@ def main(argv=None):
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = ["| map | profile | pairs | success random / nearest | length / optimum, median: "
+    lines = ["| map | profile | scenarios | success random / nearest | length / optimum, median: "
              "random / nearest | mean: random / nearest | nearest - random (95% CI) | "
              "nearest shorter / longer |", "|---|---|---|---|---|---|---|---|"]
     record = []
