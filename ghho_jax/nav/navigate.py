@@ -211,19 +211,12 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
                        for sc, r in zip(scs, routes)])
     filler = [r if r is not None else setup.goal_route(sc) for sc, r in zip(scs, routes)]
     active = np.array([r is not None for r in routes])
-    full_n, full_active = n, active
     # Without replanning an episode is a function of its scenario, route and start alone (the
-    # seed only enters through the global plan): each distinct one is run once
-    inverse = distinct_episodes(scs, filler, starts, active) if not cfg.replan else None
-    if inverse is not None:
-        first = np.unique(inverse, return_index=True)[1]
-        scs_run = [scs[i] for i in first]
-        filler, starts, active = [filler[i] for i in first], starts[first], active[first]
-        n = len(first)
-    else:
-        scs_run = scs
-    size = max(int(r.pts.shape[0]) for r in filler)
-    stacked = ctl.stack_routes(filler, size)
+    # seed only enters through the global plan): each distinct one is run once (``run``)
+    inverse = None if cfg.replan else distinct_episodes(scs, filler, starts, active)
+    run = np.arange(n) if inverse is None else np.unique(inverse, return_index=True)[1]
+    scs_run, on = [scs[i] for i in run], active[run]
+    stacked = ctl.stack_routes([filler[i] for i in run], max(int(r.pts.shape[0]) for r in filler))
     world = setup.batch_world(scs_run)
     t1 = time.perf_counter()
     note = ""
@@ -232,16 +225,17 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
             raise InputError("backend", backend, f"{planner} follows its path blindly: kinematic only")
         from ghho_jax.nav.followers import run_followers
 
+        m = len(run)
         out = run_followers(cfg.dwa, world, stacked, max_steps, devices=devices,
                             device_batch=device_batch)
-        out["reached"] &= active
-        out["collision"] &= active
+        out["reached"] &= on
+        out["collision"] &= on
         tr = {k: out[k] for k in ("x", "y", "theta", "v", "w", "t", "clearance", "valid")}
-        tr["valid"] = tr["valid"] & active[:, None]
-        out.update(stuck=np.zeros(n, bool), no_way=np.zeros(n, bool), replans=np.zeros(n, int),
+        tr["valid"] = tr["valid"] & on[:, None]
+        out.update(stuck=np.zeros(m, bool), no_way=np.zeros(m, bool), replans=np.zeros(m, int),
                    time_to_goal=np.where(out["reached"], out["steps"] * cfg.dt, np.nan),
-                   turn_avg=np.zeros(n), speed_avg=np.zeros(n), off_route=np.zeros(n),
-                   step_limit=~out["reached"] & ~out["collision"] & active, route_log=[[] for _ in range(n)],
+                   turn_avg=np.zeros(m), speed_avg=np.zeros(m), off_route=np.zeros(m),
+                   step_limit=~out["reached"] & ~out["collision"] & on, route_log=[[] for _ in range(m)],
                    traces=tr)
     else:
         replanner = None
@@ -250,16 +244,16 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
         if backend == "kinematic":
             from ghho_jax.nav.runner import run_episodes
 
-            out = run_episodes(cfg, world, stacked, starts, max_steps, replanner=replanner,
-                               traces=traces, active=active, devices=devices,
+            out = run_episodes(cfg, world, stacked, starts[run], max_steps, replanner=replanner,
+                               traces=traces, active=on, devices=devices,
                                device_batch=device_batch)
         else:
             from ghho_jax.nav.physics import run_physics
 
-            out, note = run_physics(cfg, scs_run, world, stacked, starts, max_steps,
-                                    backend=backend, replanner=replanner, active=active)
+            out, note = run_physics(cfg, scs_run, world, stacked, starts[run], max_steps,
+                                    backend=backend, replanner=replanner, active=on)
     if inverse is not None:
-        out, n, active = expand(out, inverse), full_n, full_active
+        out = expand(out, inverse)
     timings["episodes_s"] = time.perf_counter() - t1
     ways = episode_ways(scs, cfg.radius, out, active) if check_way else [None] * n
     rows = episode_rows(scs, cfg, planner, seeds, out, plans, reasons, ways, active)

@@ -74,12 +74,12 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
     if path.exists():
         return json.loads(path.read_text())
     overrides = json.loads(args.set) if args.set else {}
-    gset = json.loads(args.global_set) if getattr(args, "global_set", None) else {}
+    gset = json.loads(args.global_set) if args.global_set else {}
     t0 = time.perf_counter()
     ev = evaluate(scenarios, planner, seeds, profile=args.profile, backend=args.backend,
                   overrides=overrides, global_algo=args.global_algo, global_config=gset or None,
                   traces=args.backend != "kinematic", devices=args.devices,
-                  true_optimum=getattr(args, "true_optimum", False))
+                  true_optimum=args.true_optimum)
     payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
                "overrides": overrides, "global_config": gset, **ev.to_json(),
                "episodes": ev.to_json()["rows"],
