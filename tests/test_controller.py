@@ -156,6 +156,21 @@ def test_a_sensed_box_on_the_route_ahead_requests_a_replan_and_new_route_clears_
     assert not bool(st.replan)
 
 
+def test_a_new_route_restarts_the_stuck_window_only_with_the_option():
+    route = ctl.make_route([[2, 15], [30, 15]])
+    new = jax.tree_util.tree_map(jnp.asarray, ctl.make_route([[5, 15], [5, 17], [30, 17]]))
+    pose = jnp.array([5.0, 15.0, 0.0])
+    for restart in (False, True):
+        cfg = ctl.practical_mode(qbot()).replace(route_restarts_stuck=restart)
+        w = world()
+        r, st = _state(cfg, w, route, [2, 15, 0])           # t_progress = 0
+        st2 = ctl.new_route(cfg, st, new, pose, 25.0)
+        assert float(st2.t_progress) == (25.0 if restart else float(st.t_progress))
+        # 29 s later the episode gives up only where the window was not restarted
+        st3, _, _ = control(cfg, w, new, st2, pose, jnp.zeros(2), 54.0)
+        assert bool(st3.stuck) == (not restart)
+
+
 def test_goal_reached_ends_the_episode_and_a_done_state_stays_done():
     cfg = ctl.practical_mode(qbot())
     w = world()

@@ -122,6 +122,10 @@ class ControllerConfig:
       the robot takes another one instead of waiting in front of it until it gives up. Where the
       sweeps leave no way, the replan ignores them. The "no way left" test never counts them.
     * ``stuck_time`` (s): no progress for this long ends the episode (stuck).
+    * ``route_restarts_stuck`` (beyond the paper; off by default): a new route from a replan
+      restarts the ``stuck_time`` window, so a route installed after a long wait gets a full
+      window to show progress (off: the window runs on from the last progress on any route, and
+      a replan late in it ends the episode seconds later).
     * ``window_tau`` (s): time constant of the turning and speed averages that classify a failure
       (orbit: turning without progress; wedged: not moving).
     """
@@ -148,6 +152,7 @@ class ControllerConfig:
     max_replans: int = 20
     stuck_time: float = 30.0
     avoid_discs: float = 0.0
+    route_restarts_stuck: bool = False
     window_tau: float = 10.0
 
     @property
@@ -186,7 +191,7 @@ class ControllerConfig:
         check_number("lookahead_points", self.lookahead_points, integer=True, minimum=1)
         check_number("max_replans", self.max_replans, integer=True, nonnegative=True)
         for f in ("skip_covered", "pass_keypoints", "corner_speed", "key_points",
-                  "trap_unknown_only", "recover", "replan"):
+                  "trap_unknown_only", "recover", "replan", "route_restarts_stuck"):
             if not isinstance(getattr(self, f), bool):
                 raise InputError(f, getattr(self, f), "must be true or false")
         if self.los_margin > self.plan_margin:
@@ -367,13 +372,15 @@ def initial_state(cfg: ControllerConfig, world: World, route: Route, pose: Any, 
 
 def new_route(cfg: ControllerConfig, state: CtrlState, route: Route, pose: Any, t: Any) -> CtrlState:
     """The state after the runner installed ``route`` (a replan from ``pose`` at time ``t``):
-    progress restarts at the route's start, the stall timer restarts, the request is cleared."""
+    progress restarts at the route's start, the stall timer restarts (and the stuck window, with
+    ``route_restarts_stuck``), the request is cleared."""
     f32 = jnp.float32
     t = jnp.asarray(t, f32)
     k0 = jnp.minimum(jnp.ones((), jnp.int32), route.n - 1)
     d0 = jnp.sqrt(jnp.sum((route.pts[k0] - jnp.asarray(pose, f32)[:2]) ** 2))
     best = jnp.where(cfg.targeting == "path", 0.0, -d0).astype(f32)
-    return state._replace(s=jnp.zeros((), f32), k=k0, best=best, t_stall=t,
+    t_progress = t if cfg.route_restarts_stuck else state.t_progress
+    return state._replace(s=jnp.zeros((), f32), k=k0, best=best, t_stall=t, t_progress=t_progress,
                           mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
                           replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
 
