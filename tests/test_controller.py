@@ -156,6 +156,21 @@ def test_a_sensed_box_on_the_route_ahead_requests_a_replan_and_new_route_clears_
     assert not bool(st.replan)
 
 
+def test_the_practical_mode_replans_for_a_box_seen_beyond_3_m_that_the_route_only_clips():
+    """blocked_range 8 m (the practical mode): a thin box 4.5 m ahead, which the route passes
+    0.1 m from (closer than the radius), asks for a replan when it is seen; with 3 m it does not
+    yet. The route is tested at points half a radius apart, so the thin box is not missed."""
+    route = ctl.make_route([[2, 15], [30, 15]])
+    w = world(boxes=[[9.45, 15.1, 9.55, 16.1]])
+    for rng, want in ((None, True), (3.0, False)):
+        cfg = ctl.practical_mode(qbot())
+        cfg = cfg if rng is None else cfg.replace(blocked_range=rng)
+        r, st = _state(cfg, w, route, [2, 15, 0])
+        st, _, _ = control(cfg, w, r, st, jnp.array([5.0, 15.0, 0.0]), jnp.array([0.5, 0.0]), 3.0)
+        assert bool(st.sensed[0])
+        assert bool(st.replan) == want and (int(st.replan_why) == ctl.REPLAN_BLOCKED) == want
+
+
 def test_a_new_route_restarts_the_stuck_window_only_with_the_option():
     route = ctl.make_route([[2, 15], [30, 15]])
     new = jax.tree_util.tree_map(jnp.asarray, ctl.make_route([[5, 15], [5, 17], [30, 17]]))

@@ -111,20 +111,22 @@ class ControllerConfig:
       behind has room (``radius + 0.05`` m); the DWA then gets another ``progress_time``.
       ``recover_turn_time`` 0 means half a turn at the angular limit plus 1 s. A robot
       wedged facing a wall or orbiting a key point gets out of that state.
-    * ``replan``: request a new global plan when the route ahead, within ``blocked_range``, runs
-      closer than the robot radius to a sensed box, or when a stall follows a recovery. The runner
+    * ``replan``: request a new global plan when the route ahead, within ``blocked_range`` (m of
+      arc length), runs closer than the robot radius to a sensed box, or when a stall follows a
+      recovery. A range longer than the sensor's replans as soon as a box on the route is seen;
+      a short one drives on towards the box first and then has to come back. The runner
       answers with :func:`new_route` (or ends the episode: no way left). ``max_replans`` bounds the
       requests per episode.
-    * ``avoid_discs`` (m, 0 = off; beyond the paper and the default): a replan also keeps out of
-      the sweep (the whole back-and-forth segment, widened by the disc's radius) of every moving
-      disc within this distance of the robot when the replan is asked for, and of those found so
-      in earlier replans of the episode. A disc that patrols a door is then a closed door, and
+    * ``avoid_discs`` (m, 0 = off; beyond the paper; 1.5 in :func:`practical_mode`): a replan
+      also keeps out of the sweep (the whole back-and-forth segment, widened by the disc's
+      radius) of every moving disc within this distance of the robot when the replan is asked
+      for, and of those found so in earlier replans of the episode. A disc that patrols a door is then a closed door, and
       the robot takes another one instead of waiting in front of it until it gives up. Where the
       sweeps leave no way, the replan ignores them. The "no way left" test never counts them.
     * ``stuck_time`` (s): no progress for this long ends the episode (stuck).
-    * ``route_restarts_stuck`` (beyond the paper; off by default): a new route from a replan
-      restarts the ``stuck_time`` window, so a route installed after a long wait gets a full
-      window to show progress (off: the window runs on from the last progress on any route, and
+    * ``route_restarts_stuck`` (beyond the paper; on in :func:`practical_mode`): a new route
+      from a replan restarts the ``stuck_time`` window, so a route installed after a long wait
+      gets a full window to show progress (off: the window runs on from the last progress on any route, and
       a replan late in it ends the episode seconds later).
     * ``window_tau`` (s): time constant of the turning and speed averages that classify a failure
       (orbit: turning without progress; wedged: not moving).
@@ -230,9 +232,19 @@ def paper_mode(dwa: DWAConfig) -> ControllerConfig:
                             replan=False, trap_unknown_only=True).validate()
 
 
+#: The replanning settings of :func:`practical_mode` (each field's reason is in
+#: :class:`ControllerConfig`; the runs that chose them are in docs/design.md): a sensed box is
+#: acted on where the route meets it within 8 m, beyond the 5 m sensor range, not 3 m before the
+#: robot reaches it; a replan beside a disc that patrols a passage keeps out of its sweep; a new
+#: route gets a full stuck window.
+PRACTICAL_REPLANNING = dict(blocked_range=8.0, avoid_discs=1.5, route_restarts_stuck=True)
+
+
 def practical_mode(dwa: DWAConfig) -> ControllerConfig:
-    """Path tracking by progress, recovery and replanning (beyond the paper; recommended)."""
-    return ControllerConfig(dwa=dwa, targeting="path", recover=True, replan=True).validate()
+    """Path tracking by progress, recovery and replanning (beyond the paper; recommended), with
+    :data:`PRACTICAL_REPLANNING`."""
+    return ControllerConfig(dwa=dwa, targeting="path", recover=True, replan=True,
+                            **PRACTICAL_REPLANNING).validate()
 
 
 def goal_mode(dwa: DWAConfig) -> ControllerConfig:
@@ -427,8 +439,9 @@ def _carrot(cfg: ControllerConfig, world: World, route: Route, xy: Any, s: Any, 
 
 def _route_blocked(cfg: ControllerConfig, world: World, route: Route, s: Any, sensed: Any) -> Any:
     """Whether the route within ``blocked_range`` ahead runs closer than the robot radius to a
-    *sensed* box (the known map was planned around; only new knowledge can block it)."""
-    n = 16
+    *sensed* box (the known map was planned around; only new knowledge can block it). The route
+    is tested at points at most half a radius apart, so a box that the route only clips is found."""
+    n = max(16, math.ceil(cfg.blocked_range / (0.5 * cfg.dwa.radius)) + 1)
     sig = s + cfg.blocked_range * jnp.arange(n, dtype=jnp.float32) / (n - 1)
     pts = point_at(route, sig)
     d = box_distance_xy(pts[:, 0], pts[:, 1], world.boxes, sensed & world.box_valid)
