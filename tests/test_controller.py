@@ -136,6 +136,37 @@ def test_a_stall_starts_a_recovery_turn_then_a_back_off_then_tracking():
     assert float(jnp.cos(pose[2])) < 0.5                 # it turned towards the target
 
 
+def test_a_recovery_started_at_speed_brakes_along_a_free_arc_before_it_turns_in_place():
+    """The paper robot (0.2 m/s^2) at 1 m/s in a 2 m corridor, the target behind it: the stall
+    starts a recovery while it needs 2.5 m to stop. It must not turn blind on an arc into the
+    corridor's wall (the turn in place waits until it can stop within one period)."""
+    from ghho_jax.dwa.world import static_clearance_xy
+
+    occ = np.zeros((H, W), bool)
+    occ[:14, :] = True
+    occ[16:, :] = True
+    dwa = default_config("paper", safety_distance=0.05, admissible_omega=False,
+                         turn_speed_limit=True)
+    cfg = ctl.practical_mode(dwa).replace(replan=False, progress_time=0.5, stuck_time=60.0)
+    w = world(occ)
+    route = ctl.make_route([[24.0, 15], [5, 15]])
+    r, st = _state(cfg, w, route, [24.0, 15, 0.0])
+    pose, vel = jnp.array([24.0, 15.0, 0.0]), jnp.array([1.0, 0.0])
+    entered_at, worst = None, np.inf
+    no_box = jnp.zeros(1, bool)
+    for i in range(150):
+        st, cmd, info = control(cfg, w, r, st, pose, vel, 0.1 * i)
+        if entered_at is None and int(st.mode) == ctl.TURN:
+            entered_at = float(vel[0])
+        vel = cmd
+        pose = pose + jnp.array([cmd[0] * jnp.cos(pose[2]) * 0.1, cmd[0] * jnp.sin(pose[2]) * 0.1,
+                                 cmd[1] * 0.1])
+        worst = min(worst, float(static_clearance_xy(w, pose[0], pose[1], no_box)))
+    assert entered_at is not None and entered_at > 0.5     # the recovery began at speed
+    assert worst >= dwa.radius                             # and never touched the wall
+    assert float(jnp.cos(pose[2])) < 0.5                   # it turned towards the target
+
+
 def test_a_sensed_box_on_the_route_ahead_requests_a_replan_and_new_route_clears_it():
     cfg = ctl.practical_mode(qbot())
     route = ctl.make_route([[2, 15], [30, 15]])

@@ -110,7 +110,10 @@ class ControllerConfig:
       then back off straight at ``recover_back_speed`` for ``recover_back_time`` where the space
       behind has room (``radius + 0.05`` m); the DWA then gets another ``progress_time``.
       ``recover_turn_time`` 0 means half a turn at the angular limit plus 1 s. A robot
-      wedged facing a wall or orbiting a key point gets out of that state.
+      wedged facing a wall or orbiting a key point gets out of that state. A robot still moving
+      forward when the recovery starts first brakes at its limit along the DWA's best
+      admissible arc (a turn in place needs it stopped: the paper robot, 0.2 m/s^2, needs 4.7 s
+      from 0.94 m/s, and turning blind meanwhile drove it into a box on ``unknown-many``).
     * ``replan``: request a new global plan when the route ahead, within ``blocked_range`` (m of
       arc length), runs closer than the robot radius to a sensed box, or when a stall follows a
       recovery. A range longer than the sensor's replans as soon as a box on the route is seen;
@@ -587,10 +590,16 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
         trap_ok = near < d.trap_max_range
     else:
         trap_ok = True
+    if cfg.recover:
+        # A recovery turns in place, which a robot still moving forward cannot do: until it can
+        # stop within one period it brakes at its limit along the DWA's best admissible arc
+        # (the DWA capped at the window's slowest speed), not blind on a turning arc
+        coasting = ((mode == TURN) | (mode == BACK)) & (vel[0] > d.brake_v * d.dt + 1e-6)
+        v_cap = jnp.where(coasting, 0.0, d.v_max if v_cap is None else v_cap)
     v, w, step = dwa_step(d, world, robot, target, t, sensed, trap_allowed=trap_ok, v_cap=v_cap)
     if cfg.recover:
         rv, rw = _recovery_command(cfg, world, robot, t, mode, target, sensed)
-        in_rec = (mode == TURN) | (mode == BACK)
+        in_rec = ((mode == TURN) | (mode == BACK)) & ~coasting
         v = jnp.where(in_rec, rv, v)
         w = jnp.where(in_rec, rw, w)
     else:
