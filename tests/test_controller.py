@@ -202,6 +202,23 @@ def test_the_practical_mode_replans_for_a_box_seen_beyond_3_m_that_the_route_onl
         assert bool(st.replan) == want and (int(st.replan_why) == ctl.REPLAN_BLOCKED) == want
 
 
+def test_a_stall_on_a_new_route_recovers_before_it_replans_again():
+    """Stalls alternate recovery and replanning: a stall after a recovery replans; on the route
+    that replan installs (here the same one), the next stall recovers first."""
+    cfg = ctl.practical_mode(qbot()).replace(progress_time=2.0)
+    w = world()
+    route = jax.tree_util.tree_map(jnp.asarray, ctl.make_route([[5, 15], [30, 15]]))
+    pose = jnp.array([5.0, 15.0, 0.0])
+    _, st = _state(cfg, w, route, [5, 15, 0])
+    st = st._replace(stalls=jnp.ones((), jnp.int32))       # one recovery already done
+    st, _, _ = control(cfg, w, route, st, pose, jnp.zeros(2), 2.5)
+    assert bool(st.replan) and int(st.replan_why) == ctl.REPLAN_STALL
+    st = ctl.new_route(cfg, st, route, pose, 2.5)
+    assert int(st.stalls) == 0
+    st, _, info = control(cfg, w, route, st, pose, jnp.zeros(2), 5.0)
+    assert not bool(st.replan) and int(info.mode) in (ctl.TURN, ctl.BACK)   # a recovery
+
+
 def test_a_new_route_restarts_the_stuck_window_only_with_the_option():
     route = ctl.make_route([[2, 15], [30, 15]])
     new = jax.tree_util.tree_map(jnp.asarray, ctl.make_route([[5, 15], [5, 17], [30, 17]]))

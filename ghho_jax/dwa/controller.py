@@ -17,7 +17,9 @@ in this order:
    stall starts a recovery (turn in place towards the target, then back off where the space behind
    is free); with ``replan`` a stall after a recovery, or the route ahead blocked by a sensed box,
    sets the replanning request (the runner replans on what the robot knows and installs a new
-   route with :func:`new_route`); no progress for ``stuck_time`` ends the episode (stuck);
+   route with :func:`new_route`); a new or kept route starts the cycle again, so stalls on it
+   alternate recovery and replanning (a replan that returns the same route is followed by a
+   recovery, not by another replan); no progress for ``stuck_time`` ends the episode (stuck);
 6. **the command** -- the DWA step (:func:`ghho_jax.dwa.planner.dwa_step`) towards the target, or the
    recovery's command, or braking while a replan is pending.
 
@@ -387,8 +389,8 @@ def initial_state(cfg: ControllerConfig, world: World, route: Route, pose: Any, 
 
 def new_route(cfg: ControllerConfig, state: CtrlState, route: Route, pose: Any, t: Any) -> CtrlState:
     """The state after the runner installed ``route`` (a replan from ``pose`` at time ``t``):
-    progress restarts at the route's start, the stall timer restarts (and the stuck window, with
-    ``route_restarts_stuck``), the request is cleared."""
+    progress restarts at the route's start, the stall timer and count restart (and the stuck
+    window, with ``route_restarts_stuck``), the request is cleared."""
     f32 = jnp.float32
     t = jnp.asarray(t, f32)
     k0 = jnp.minimum(jnp.ones((), jnp.int32), route.n - 1)
@@ -396,16 +398,18 @@ def new_route(cfg: ControllerConfig, state: CtrlState, route: Route, pose: Any, 
     best = jnp.where(cfg.targeting == "path", 0.0, -d0).astype(f32)
     t_progress = t if cfg.route_restarts_stuck else state.t_progress
     return state._replace(s=jnp.zeros((), f32), k=k0, best=best, t_stall=t, t_progress=t_progress,
-                          mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
+                          mode=jnp.full((), TRACK, jnp.int32), t_mode=t, stalls=jnp.zeros((), jnp.int32),
                           replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
 
 
 def keep_route(state: CtrlState, t: Any) -> CtrlState:
     """The state after the runner declined a replanning request (the planner found nothing but
-    a way exists): the request is cleared and the stall timer restarts on the same route."""
+    a way exists): the request is cleared and the stall timer and count restart on the same
+    route."""
     t = jnp.asarray(t, jnp.float32)
     return state._replace(t_stall=t, mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
-                          replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
+                          stalls=jnp.zeros((), jnp.int32), replan=jnp.zeros((), bool),
+                          replan_why=jnp.zeros((), jnp.int32))
 
 
 class Info(NamedTuple):
