@@ -183,6 +183,26 @@ def test_step_eq19_rejects_fast_samples_near_a_wall():
     assert float(v) < 1.2 or bool(info.no_admissible)                # it must brake
 
 
+def test_a_robot_in_contact_may_move_out_but_not_deeper():
+    """A robot pushed into contact with a wall (centre 0.2 m from it, radius 0.3 m), standing,
+    facing away: moving away is admissible, so it leaves; facing the wall it may only stop or
+    turn (before, every move of a robot in contact was inadmissible and it stayed wedged)."""
+    occ = empty()
+    occ[:, 20] = True                                      # the wall's face at x = 21 m
+    w = world_of(occ)
+    cfg = default_config(safety_distance=0.05, admissible_omega=False, record_candidates=True)
+    away = jnp.array([21.2, CY, 0.0, 0.0, 0.0], jnp.float32)
+    v, _, info = dwa_step(cfg, w, away, jnp.array([40.0, CY]), 0.0, jnp.zeros((1,), bool))
+    assert float(v) > 0 and not bool(info.no_admissible)
+    towards = away.at[2].set(math.pi)
+    _, _, info = dwa_step(cfg, w, towards, jnp.array([0.0, CY]), 0.0, jnp.zeros((1,), bool))
+    from ghho_jax.dwa.planner import window_axes
+
+    adm = np.asarray(info.candidate_admissible)
+    vs = np.repeat(np.asarray(window_axes(cfg, 0.0, 0.0)[0]), cfg.samples[1])   # v-major
+    assert adm.any() and not adm[vs > 1e-6].any()          # only standing or turning in place
+
+
 @pytest.mark.slow
 def test_step_is_vmappable_and_recording_is_static():
     cfg = default_config(n_v=20, n_w=20)

@@ -93,6 +93,21 @@ def test_avoid_discs_replans_round_a_disc_that_patrols_the_door():
         assert (y < 1.0) if door == "2" else (1.65 < y < 2.35), (avoid, door, y)
 
 
+def test_avoid_discs_lets_a_robot_standing_in_the_sweep_leave_it():
+    """A robot standing in the middle of the disc's sweep before door 1: the replan's route
+    leaves the sweep on a short straight segment and goes through door 2 (before, the sweeps
+    were dropped because the robot's own cell was in them, and every replan sent it through
+    door 1 again)."""
+    from ghho_jax.nav.planning import Replanner
+
+    disc = [[26, 14, 26, 26, 0.3, 0.2, 0.0]]
+    two = rooms([(1.65, 0.7), (0.3, 0.7)], moving=disc)
+    robot = np.array([2.6, 2.0, 0.0, 0.0, 0.0])            # in the sweep
+    cfg = controller_config("ghho-dwa-replan", "qbot2e", {"avoid_discs": 1.5})
+    route = Replanner([two], "anyangle", [0], cfg)(0, robot, np.zeros(0, bool), 0.0)
+    assert _crossing_y(route) < 1.0
+
+
 def test_the_way_is_tested_exactly_unless_the_drive_showed_it(monkeypatch):
     """A reached episode that never came within the radius of anything shows the way; every
     other episode gets the exact test, once per distinct scenario."""

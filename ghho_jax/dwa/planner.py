@@ -313,12 +313,13 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     if margin_k is not None:
         c_moving = c_moving - margin_k[None, :]
     # Eq. (19)'s safety distance: a rollout point is unsafe within radius + safety_distance of an
-    # obstacle; a robot already inside that band (pushed there) may not go deeper, but may turn
-    # or move out
+    # obstacle; a robot already inside that band, or in contact (a disc pushed it there), may not
+    # go deeper, but may turn or move out (a floor at the radius left a robot in contact with no
+    # admissible move but turning in place, for the rest of the episode)
     keep = cfg.radius + cfg.safety_distance
-    if cfg.safety_distance > 0:
-        c_now = dist_now(xy[0], xy[1])
-        keep = jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius)
+    c_now = dist_now(xy[0], xy[1])
+    keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, 0.0),
+                     jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius))
     gap_k = jnp.minimum(c_static, c_moving) - keep                       # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
     v, w = jnp.repeat(vs, nw), jnp.tile(ws, nv)

@@ -232,19 +232,36 @@ class Replanner:
 
     def _with_disc_sweeps(self, i, occ, known, start, goal, robot, t):
         """Option ``avoid_discs``: ``(map, start cell)`` with the sweeps of the discs near the
-        robot now or at an earlier replan blocked, where that leaves a start cell next to the
-        robot's (at most a diagonal step away) and a way (exact, the robot radius) to the goal;
-        else ``(known, start)`` unchanged."""
+        robot now or at an earlier replan blocked, where that leaves a start cell the robot can
+        reach and a way (exact, the robot radius) to the goal; else ``(known, start)`` unchanged.
+        The start cell is next to the robot's (at most a diagonal step away), or, for a robot
+        standing in or beside a sweep, the nearest cell clear of it within the disc's radius plus
+        the robot's and 1.5 cells, on a straight segment that keeps the robot radius from the known
+        map (the route leaves the sweep that way; without it a robot pinned in a door that a
+        disc patrols got the same route through the door at every replan)."""
+        from ghho_jax.geometry import segments_clearance
+
         sc = self.scenarios[i]
         gm = sc.grid_map
         self.avoid[i] |= near_discs(sc, robot[:2], t, self.cfg.avoid_discs)
         if not self.avoid[i]:
             return known, start
-        blocked = occ | disc_sweeps(sc, sorted(self.avoid[i]))
-        s2 = _start_cell(blocked, gm, robot[:2], self.cfg.radius / gm.resolution)
-        if (s2 is None or blocked[goal[1], goal[0]]
-                or max(abs(s2[0] - start[0]), abs(s2[1] - start[1])) > 1
-                or no_way(blocked, gm, s2, goal, self.cfg.radius)):
+        which = sorted(self.avoid[i])
+        sweeps = disc_sweeps(sc, which)
+        blocked = occ | sweeps
+        r = self.cfg.radius / gm.resolution
+        s2 = _start_cell(blocked, gm, robot[:2], r)
+        if s2 is None or blocked[goal[1], goal[0]]:
+            return known, start
+        if max(abs(s2[0] - start[0]), abs(s2[1] - start[1])) > 1:
+            g = gm.to_grid(np.asarray(robot[:2], float))
+            c = np.array([s2[0] + 0.5, s2[1] + 0.5])
+            disc_r = float(np.max(np.asarray(sc.moving, float).reshape(-1, 7)[which, 5]))
+            reach = disc_r / gm.resolution + r + 1.5
+            if (np.hypot(*(c - g)) > reach
+                    or segments_clearance(occ, g[None], c[None], limit=r)[0] < r - 1e-9):
+                return known, start
+        if no_way(blocked, gm, s2, goal, self.cfg.radius):
             return known, start
         return GridMap(blocked, gm.resolution, gm.origin, gm.name), s2
 
