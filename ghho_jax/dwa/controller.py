@@ -93,8 +93,9 @@ class ControllerConfig:
       around the known map, so a known wall across the fan is one the route passes; with the
       weighting free to act there, a robot a little off a route that threads two known blocks
       sees a "continuous obstacle", turns its heading weight negative and drives away.
-    * ``corner_speed``: in ``keypoints`` mode the DWA's samples are capped at the speed from
-      which the robot can still make the turn at the current key point: an arc tangent to the
+    * ``corner_speed`` (on in :func:`practical_mode`): the DWA's samples are capped at the speed
+      from which the robot can still make the turn at the current key point (``path`` mode: at
+      the route's next vertex ahead of the progress ``s``): an arc tangent to the
       approach and to the next leg, touching them ``subgoal_radius`` from the key point, has
       radius ``R = subgoal_radius / tan(phi / 2)`` (phi: the turn angle), so the robot must arrive
       at ``v_c = w_max R`` or slower, and may be at ``sqrt(v_c^2 + 2 b (d - subgoal_radius))`` at
@@ -237,19 +238,20 @@ def paper_mode(dwa: DWAConfig) -> ControllerConfig:
                             replan=False, trap_unknown_only=True).validate()
 
 
-#: The replanning settings of :func:`practical_mode` (each field's reason is in
-#: :class:`ControllerConfig`; the runs that chose them are in docs/design.md): a sensed box is
-#: acted on where the route meets it within 8 m, beyond the 5 m sensor range, not 3 m before the
-#: robot reaches it; a replan beside a disc that patrols a passage keeps out of its sweep; a new
-#: route gets a full stuck window.
-PRACTICAL_REPLANNING = dict(blocked_range=8.0, avoid_discs=1.5, route_restarts_stuck=True)
+#: The settings of :func:`practical_mode` beyond path tracking, recovery and replanning (each
+#: field's reason is in :class:`ControllerConfig`; the runs that chose them are in
+#: docs/design.md): a sensed box is acted on where the route meets it within 8 m, beyond the
+#: 5 m sensor range, not 3 m before the robot reaches it; a replan beside a disc that patrols a
+#: passage keeps out of its sweep; a new route gets a full stuck window; the robot slows down
+#: for the route's next corner to a speed at which it can make the turn.
+PRACTICAL = dict(blocked_range=8.0, avoid_discs=1.5, route_restarts_stuck=True, corner_speed=True)
 
 
 def practical_mode(dwa: DWAConfig) -> ControllerConfig:
     """Path tracking by progress, recovery and replanning (beyond the paper; recommended), with
-    :data:`PRACTICAL_REPLANNING`."""
+    :data:`PRACTICAL`."""
     return ControllerConfig(dwa=dwa, targeting="path", recover=True, replan=True,
-                            **PRACTICAL_REPLANNING).validate()
+                            **PRACTICAL).validate()
 
 
 def goal_mode(dwa: DWAConfig) -> ControllerConfig:
@@ -465,12 +467,16 @@ def _recovery_command(cfg: ControllerConfig, world: World, robot: Any, t: Any, m
     err = jnp.arctan2(jnp.sin(err), jnp.cos(err))
     w_want = jnp.where(mode == TURN, jnp.sign(err) * jnp.minimum(d.w_max, 2.0 * jnp.abs(err) + 0.2),
                        0.0)
-    # behind: the pose recover_back_speed * 1 s back must clear the static map, boxes and discs
+    # behind: the point 0.3 m back must clear the static map, the boxes and the discs where they
+    # are and where they will be while the back-off lasts (constant velocity), so the robot does
+    # not back into a disc coming from behind or the side
     back = jnp.stack([x - 0.3 * jnp.cos(th), y - 0.3 * jnp.sin(th)])
-    pos, _ = moving_state(world, t)
+    pos, mvel = moving_state(world, t)
     seen = visible_moving(world, robot[:3], t, d.sensor_range, d.sensor_fov, d.sense_moving)
-    room = jnp.minimum(static_clearance_xy(world, back[0], back[1], sensed),
-                       moving_distance_xy(world, back[0], back[1], pos[:, 0], pos[:, 1], seen))
+    room = static_clearance_xy(world, back[0], back[1], sensed)
+    for tau in (0.0, d.dt, 0.5 * cfg.recover_back_time, cfg.recover_back_time):
+        room = jnp.minimum(room, moving_distance_xy(world, back[0], back[1], pos[:, 0] + tau * mvel[:, 0],
+                                                    pos[:, 1] + tau * mvel[:, 1], seen))
     v_want = jnp.where((mode == BACK) & (room > d.radius + 0.05), -cfg.recover_back_speed, 0.0)
     v_cmd = jnp.clip(v_want, v - d.brake_v * d.dt, v + d.acc_v * d.dt)
     w_cmd = jnp.clip(w_want, w - d.brake_w * d.dt, w + d.acc_w * d.dt)
@@ -587,8 +593,14 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
         t_stall = jnp.where(stall, t, t_stall)
 
     # ---- the command
-    v_cap = corner_cap(cfg, route, xy, k) if (cfg.corner_speed and cfg.targeting == "keypoints") \
-        else None
+    if cfg.corner_speed and cfg.targeting == "keypoints":
+        v_cap = corner_cap(cfg, route, xy, k)
+    elif cfg.corner_speed:
+        # path mode: the next route vertex ahead of s is the corner to make
+        nxt = jnp.clip(jnp.sum(route.cum <= s + 1e-3), 1, route.n - 1).astype(jnp.int32)
+        v_cap = corner_cap(cfg, route, xy, nxt)
+    else:
+        v_cap = None
     if cfg.trap_unknown_only:
         near = box_distance_xy(xy[0], xy[1], world.boxes, sensed & world.box_valid)
         trap_ok = near < d.trap_max_range

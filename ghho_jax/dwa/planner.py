@@ -313,12 +313,17 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     if margin_k is not None:
         c_moving = c_moving - margin_k[None, :]
     # Eq. (19)'s safety distance: a rollout point is unsafe within radius + safety_distance of an
-    # obstacle; a robot already inside that band, or in contact (a disc pushed it there), may not
-    # go deeper, but may turn or move out (a floor at the radius left a robot in contact with no
-    # admissible move but turning in place, for the rest of the episode)
+    # obstacle; a robot already inside that band may turn or move out, not deeper. So may a robot
+    # in contact (a disc pushed it there; a floor at the radius left it no move but turning in
+    # place, for the rest of the episode), but a move then has to gain 1 mm over the clearance
+    # now and over that of standing still one period on (the discs where they will be): the
+    # runner's at-fault test compares the new pose with the old one at the new time, and a move
+    # along the contact within float rounding of it would read as one that made it worse.
     keep = cfg.radius + cfg.safety_distance
     c_now = dist_now(xy[0], xy[1])
-    keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, 0.0),
+    c_next = jnp.minimum(static_clearance_xy(world, xy[0], xy[1], sensed), moving_distance_xy(
+        world, xy[0], xy[1], mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1], seen))
+    keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, c_next) + 1e-3,
                      jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius))
     gap_k = jnp.minimum(c_static, c_moving) - keep                       # (N, K)
     pth = jnp.broadcast_to(gth[None], (nv, nw, k_steps)).reshape(n, k_steps)
