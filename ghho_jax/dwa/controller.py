@@ -126,14 +126,15 @@ class ControllerConfig:
     * ``avoid_discs`` (m, 0 = off; beyond the paper; 1.5 in :func:`practical_mode`): a replan
       also keeps out of the sweep (the whole back-and-forth segment, widened by the disc's
       radius) of every moving disc within this distance of the robot when the replan is asked
-      for, and of those found so in earlier replans of the episode. A disc that patrols a door is then a closed door, and
-      the robot takes another one instead of waiting in front of it until it gives up. Where the
-      sweeps leave no way, the replan ignores them. The "no way left" test never counts them.
+      for, and of those found so in earlier replans of the episode. A disc that patrols a door is
+      then a closed door, and the robot takes another one instead of waiting in front of it until
+      it gives up. Where the sweeps leave no way, the replan ignores them. The "no way left" test
+      never counts them.
     * ``stuck_time`` (s): no progress for this long ends the episode (stuck).
     * ``route_restarts_stuck`` (beyond the paper; on in :func:`practical_mode`): a new route
       from a replan restarts the ``stuck_time`` window, so a route installed after a long wait
-      gets a full window to show progress (off: the window runs on from the last progress on any route, and
-      a replan late in it ends the episode seconds later).
+      gets a full window to show progress (off: the window runs on from the last progress on any
+      route, and a replan late in it ends the episode seconds later).
     * ``window_tau`` (s): time constant of the turning and speed averages that classify a failure
       (orbit: turning without progress; wedged: not moving).
     """
@@ -400,7 +401,8 @@ def new_route(cfg: ControllerConfig, state: CtrlState, route: Route, pose: Any, 
     best = jnp.where(cfg.targeting == "path", 0.0, -d0).astype(f32)
     t_progress = t if cfg.route_restarts_stuck else state.t_progress
     return state._replace(s=jnp.zeros((), f32), k=k0, best=best, t_stall=t, t_progress=t_progress,
-                          mode=jnp.full((), TRACK, jnp.int32), t_mode=t, stalls=jnp.zeros((), jnp.int32),
+                          mode=jnp.full((), TRACK, jnp.int32), t_mode=t,
+                          stalls=jnp.zeros((), jnp.int32),
                           replan=jnp.zeros((), bool), replan_why=jnp.zeros((), jnp.int32))
 
 
@@ -475,8 +477,9 @@ def _recovery_command(cfg: ControllerConfig, world: World, robot: Any, t: Any, m
     seen = visible_moving(world, robot[:3], t, d.sensor_range, d.sensor_fov, d.sense_moving)
     room = static_clearance_xy(world, back[0], back[1], sensed)
     for tau in (0.0, d.dt, 0.5 * cfg.recover_back_time, cfg.recover_back_time):
-        room = jnp.minimum(room, moving_distance_xy(world, back[0], back[1], pos[:, 0] + tau * mvel[:, 0],
-                                                    pos[:, 1] + tau * mvel[:, 1], seen))
+        room = jnp.minimum(room, moving_distance_xy(
+            world, back[0], back[1], pos[:, 0] + tau * mvel[:, 0], pos[:, 1] + tau * mvel[:, 1],
+            seen))
     v_want = jnp.where((mode == BACK) & (room > d.radius + 0.05), -cfg.recover_back_speed, 0.0)
     v_cmd = jnp.clip(v_want, v - d.brake_v * d.dt, v + d.acc_v * d.dt)
     w_cmd = jnp.clip(w_want, w - d.brake_w * d.dt, w + d.acc_w * d.dt)

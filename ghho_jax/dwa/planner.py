@@ -322,7 +322,8 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     keep = cfg.radius + cfg.safety_distance
     c_now = dist_now(xy[0], xy[1])
     c_next = jnp.minimum(static_clearance_xy(world, xy[0], xy[1], sensed), moving_distance_xy(
-        world, xy[0], xy[1], mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1], seen))
+        world, xy[0], xy[1], mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1],
+        seen))
     keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, c_next) + 1e-3,
                      jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius))
     gap_k = jnp.minimum(c_static, c_moving) - keep                       # (N, K)
