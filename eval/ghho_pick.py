@@ -1,4 +1,4 @@
-"""GHHO's mutation pick, ``nearest`` (the default) against ``random``, on random start/goal pairs.
+"""GHHO's mutation pick, ``random`` (the default) against ``nearest``, on random start/goal pairs.
 
     .venv/bin/python eval/ghho_pick.py --out docs/results/ghho_pick
     .venv/bin/python eval/ghho_pick.py --algo ghho+ --maps paper-50 lab --profiles qbot2e

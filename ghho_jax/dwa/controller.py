@@ -596,14 +596,12 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
         t_stall = jnp.where(stall, t, t_stall)
 
     # ---- the command
-    if cfg.corner_speed and cfg.targeting == "keypoints":
-        v_cap = corner_cap(cfg, route, xy, k)
-    elif cfg.corner_speed:
-        # path mode: the next route vertex ahead of s is the corner to make
-        nxt = jnp.clip(jnp.sum(route.cum <= s + 1e-3), 1, route.n - 1).astype(jnp.int32)
-        v_cap = corner_cap(cfg, route, xy, nxt)
-    else:
-        v_cap = None
+    v_cap = None
+    if cfg.corner_speed:
+        # the corner to make: the key point, or (path mode) the next route vertex ahead of s
+        corner = k if cfg.targeting == "keypoints" else \
+            jnp.clip(jnp.sum(route.cum <= s + 1e-3), 1, route.n - 1).astype(jnp.int32)
+        v_cap = corner_cap(cfg, route, xy, corner)
     if cfg.trap_unknown_only:
         near = box_distance_xy(xy[0], xy[1], world.boxes, sensed & world.box_valid)
         trap_ok = near < d.trap_max_range
@@ -613,12 +611,13 @@ def control(cfg: ControllerConfig, world: World, route: Route, state: CtrlState,
         # A recovery turns in place, which a robot still moving forward cannot do: until it can
         # stop within one period it brakes at its limit along the DWA's best admissible arc
         # (the DWA capped at the window's slowest speed), not blind on a turning arc
-        coasting = ((mode == TURN) | (mode == BACK)) & (vel[0] > d.brake_v * d.dt + 1e-6)
+        recovering = (mode == TURN) | (mode == BACK)
+        coasting = recovering & (vel[0] > d.brake_v * d.dt + 1e-6)
         v_cap = jnp.where(coasting, 0.0, d.v_max if v_cap is None else v_cap)
     v, w, step = dwa_step(d, world, robot, target, t, sensed, trap_allowed=trap_ok, v_cap=v_cap)
     if cfg.recover:
         rv, rw = _recovery_command(cfg, world, robot, t, mode, target, sensed)
-        in_rec = ((mode == TURN) | (mode == BACK)) & ~coasting
+        in_rec = recovering & ~coasting
         v = jnp.where(in_rec, rv, v)
         w = jnp.where(in_rec, rw, w)
     else:

@@ -320,8 +320,10 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # runner's at-fault test compares the new pose with the old one at the new time, and a move
     # along the contact within float rounding of it would read as one that made it worse.
     keep = cfg.radius + cfg.safety_distance
-    c_now = dist_now(xy[0], xy[1])
-    c_next = jnp.minimum(static_clearance_xy(world, xy[0], xy[1], sensed), moving_distance_xy(
+    s_now = static_clearance_xy(world, xy[0], xy[1], sensed)
+    c_now = jnp.minimum(s_now, moving_distance_xy(world, xy[0], xy[1], mpos[:, 0], mpos[:, 1],
+                                                  seen))
+    c_next = jnp.minimum(s_now, moving_distance_xy(
         world, xy[0], xy[1], mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1],
         seen))
     keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, c_next) + 1e-3,

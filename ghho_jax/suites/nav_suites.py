@@ -80,9 +80,10 @@ def run_batch(name: str, scenarios, seeds, planner: str, args, out: pathlib.Path
                   overrides=overrides, global_algo=args.global_algo, global_config=gset or None,
                   traces=args.backend != "kinematic", devices=args.devices,
                   true_optimum=args.true_optimum)
+    ev_json = ev.to_json()
     payload = {"name": name, "global_algo": args.global_algo or GLOBAL_ALGOS.get(planner),
-               "overrides": overrides, "global_config": gset, **ev.to_json(),
-               "episodes": ev.to_json()["rows"],
+               "overrides": overrides, "global_config": gset, **ev_json,
+               "episodes": ev_json["rows"],
                "scenarios_not_made": list(failed), "wall_s": time.perf_counter() - t0,
                "note": ev.result.note,
                "command": getattr(args, "command", None) or " ".join(sys.argv)}
