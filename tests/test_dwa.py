@@ -403,3 +403,23 @@ def test_line_of_sight_keeps_the_radius_along_the_segment():
     assert not bool(line_of_sight(cfg, w, a, jnp.array([31.0, CY + 3.0], jnp.float32), dist))
     at_wall = jnp.array([29.7, CY + 3.0], jnp.float32)               # 0.3 m from the block's side
     assert bool(line_of_sight(cfg, w, at_wall, jnp.array([20.0, CY + 3.0], jnp.float32), dist))
+
+
+def test_the_practical_modes_disc_margin_grows_with_the_prediction_time():
+    """A disc crossing ahead of a robot at speed: with the practical mode's moving_margin_rate
+    (0.1 m per second of prediction) fewer samples are admissible than without it, and the
+    faithful fusion keeps the paper's bare prediction."""
+    from ghho_jax.nav.navigate import controller_config
+
+    w = world_of(empty(), moving=[[27.0, CY - 8.0, 27.0, CY + 8.0, 0.5, 0.4]])
+    state = jnp.array([26.0, CY, 0.0, 0.6, 0.0], jnp.float32)
+    goal = jnp.array([40.0, CY], jnp.float32)
+    sensed = jnp.zeros((1,), bool)
+    practical = controller_config("ghho-dwa-replan", "qbot2e").dwa
+    assert practical.moving_margin_rate == ctl.PRACTICAL_DWA["moving_margin_rate"] > 0
+    assert controller_config("ghho-dwa", "qbot2e").dwa.moving_margin_rate == 0
+    t = 14.0           # the disc at (27, CY - 1) moving +y, across the robot's line 1 m ahead
+    n_on = int(jitted_step(practical)(w, state, goal, t, sensed)[2].n_admissible)
+    n_off = int(jitted_step(practical.replace(moving_margin_rate=0.0))(w, state, goal, t,
+                                                                        sensed)[2].n_admissible)
+    assert 0 < n_on < n_off
