@@ -405,21 +405,42 @@ def test_line_of_sight_keeps_the_radius_along_the_segment():
     assert bool(line_of_sight(cfg, w, at_wall, jnp.array([20.0, CY + 3.0], jnp.float32), dist))
 
 
-def test_the_practical_modes_disc_margin_grows_with_the_prediction_time():
-    """A disc crossing ahead of a robot at speed: with the practical mode's moving_margin_rate
-    (0.1 m per second of prediction) fewer samples are admissible than without it, and the
-    faithful fusion keeps the paper's bare prediction."""
-    from ghho_jax.nav.navigate import controller_config
-
+def test_a_disc_margin_that_grows_with_the_prediction_time_admits_fewer_samples():
+    """moving_margin_rate (an option, off by default): a disc crossing 1 m ahead of a robot at
+    speed; with a margin of 0.1 m per second of prediction fewer samples are admissible."""
     w = world_of(empty(), moving=[[27.0, CY - 8.0, 27.0, CY + 8.0, 0.5, 0.4]])
     state = jnp.array([26.0, CY, 0.0, 0.6, 0.0], jnp.float32)
     goal = jnp.array([40.0, CY], jnp.float32)
     sensed = jnp.zeros((1,), bool)
-    practical = controller_config("ghho-dwa-replan", "qbot2e").dwa
-    assert practical.moving_margin_rate == ctl.PRACTICAL_DWA["moving_margin_rate"] > 0
-    assert controller_config("ghho-dwa", "qbot2e").dwa.moving_margin_rate == 0
+    base = default_config("qbot2e", safety_distance=0.05, moving_reverse=True)
     t = 14.0           # the disc at (27, CY - 1) moving +y, across the robot's line 1 m ahead
-    n_on = int(jitted_step(practical)(w, state, goal, t, sensed)[2].n_admissible)
-    n_off = int(jitted_step(practical.replace(moving_margin_rate=0.0))(w, state, goal, t,
-                                                                        sensed)[2].n_admissible)
+    n_on = int(jitted_step(base.replace(moving_margin_rate=0.1))(w, state, goal, t, sensed)[2]
+               .n_admissible)
+    n_off = int(jitted_step(base)(w, state, goal, t, sensed)[2].n_admissible)
     assert 0 < n_on < n_off
+
+
+def test_moving_reach_covers_a_disc_that_turns_back_during_the_rollout():
+    """moving_reach: a disc now at p moving at v may be anywhere on p + s v, |s| <= tau, at time
+    tau (it may turn back at any moment); the forward and reversed predictions are only the two
+    ends of that stretch, and a point beside its middle is far from both."""
+    from ghho_jax.dwa.world import moving_distance_xy, moving_reach_distance_xy
+
+    w = world_of(empty(), moving=[[10.0, 10.0, 20.0, 10.0, 1.0, 0.4]])
+    pos, vel = (jnp.asarray(a) for a in moving_state(w, jnp.float32(2.0)))   # at (12, 10), +x
+    seen = jnp.ones((1,), bool)
+    x = jnp.array([12.0, 12.0, 9.0, 16.0], jnp.float32)
+    y = jnp.array([10.6, 10.0, 10.0, 10.0], jnp.float32)
+    tau = jnp.float32(2.0)
+    reach = np.asarray(moving_reach_distance_xy(w, x, y, pos, vel, tau, seen))
+    np.testing.assert_allclose(reach, [0.2, -0.4, 0.6, 1.6], atol=1e-4)
+    ends = np.minimum(*(np.asarray(moving_distance_xy(w, x, y, (pos[:, 0] + s * vel[:, 0])[:, None],
+                                                      (pos[:, 1] + s * vel[:, 1])[:, None], seen))
+                        for s in (tau, -tau)))
+    assert ends[0] > 1.6 > reach[0]              # beside the middle: far from both ends
+    assert np.all(reach <= ends + 1e-6)
+    from ghho_jax.nav.navigate import controller_config
+
+    assert controller_config("ghho-dwa-replan", "qbot2e").dwa.moving_reach      # practical mode
+    assert not controller_config("ghho-dwa", "qbot2e").dwa.moving_reach         # the paper's
+    assert ctl.PRACTICAL_DWA == {"moving_reach": True}

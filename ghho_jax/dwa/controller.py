@@ -246,12 +246,13 @@ def paper_mode(dwa: DWAConfig) -> ControllerConfig:
 #: passage keeps out of its sweep; a new route gets a full stuck window; the robot slows down
 #: for the route's next corner to a speed at which it can make the turn.
 PRACTICAL = dict(blocked_range=8.0, avoid_discs=1.5, route_restarts_stuck=True, corner_speed=True)
-#: The DWA setting of :func:`practical_mode`: a moving disc's predicted footprint grows by
-#: 0.1 m per second of prediction (``moving_margin_rate``; at the end of the QBot 2e's 2 s
-#: rollout 0.2 m). The constant-velocity prediction is exact for the scenario's discs, but the
-#: robot in physics lags its commands, and a rollout that slips past a disc by a few centimetres
-#: in 2 s is one that a real disc closes (docs/design.md, "The practical mode's settings").
-PRACTICAL_DWA = dict(moving_margin_rate=0.1)
+#: The DWA setting of :func:`practical_mode`: a moving disc, which may turn back at any moment,
+#: is kept clear of along the whole stretch of its line of motion that it can reach during the
+#: rollout, either way (``moving_reach``); the paper's DWA does not say how moving obstacles are
+#: predicted, and the forward and reversed constant-velocity predictions alone let a robot cross
+#: behind a disc just before it turned back into it (docs/design.md, "The practical mode's
+#: settings").
+PRACTICAL_DWA = dict(moving_reach=True)
 
 
 def practical_mode(dwa: DWAConfig) -> ControllerConfig:

@@ -53,8 +53,8 @@ from jax import lax
 from ghho_jax.dwa import costs
 from ghho_jax.dwa.config import DWAConfig
 from ghho_jax.dwa.world import (World, box_distance_xy, known_clearance_of, moving_distance_xy,
-                                moving_state, static_clearance_xy, to_grid, visible_moving,
-                                world_axes)
+                                moving_reach_distance_xy, moving_state, static_clearance_xy,
+                                to_grid, visible_moving, world_axes)
 from ghho_jax.geometry import segment_free
 
 
@@ -298,8 +298,13 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     c_known = known_clearance_of(world, points, cs, pose, vdt)           # (N, K), a buffer
     box_mask = sensed & world.box_valid
     c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
-    c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
-    if cfg.moving_reverse:
+    if cfg.moving_reach:
+        # option (config docstring): a disc that may turn back at any moment is anywhere between
+        # its reversed and its forward prediction, not only at one of the two
+        c_moving = moving_reach_distance_xy(world, gx, gy, mpos, mvel, ks[None, :], seen)
+    else:
+        c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
+    if cfg.moving_reverse and not cfg.moving_reach:
         # a moving obstacle may turn back at any time (the discs sweep back and forth): the
         # rollouts keep clear of its reversed prediction too
         rev_x = mpos[:, 0:1] - ks[None, :] * mvel[:, 0:1]
@@ -348,8 +353,11 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # the per-obstacle distances of every rollout point as separate buffers instead of fusing
     # them into the reduction
     end_x, end_y = gx[:, -1], gy[:, -1]
-    end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
-    if cfg.moving_reverse:
+    if cfg.moving_reach:
+        end_moving = moving_reach_distance_xy(world, end_x, end_y, mpos, mvel, ks[-1], seen)
+    else:
+        end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
+    if cfg.moving_reverse and not cfg.moving_reach:
         end_moving = jnp.minimum(end_moving, moving_distance_xy(world, end_x, end_y, rev_x[:, -1:],
                                                                 rev_y[:, -1:], seen))
     if margin_k is not None:

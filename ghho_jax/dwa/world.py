@@ -389,6 +389,27 @@ def moving_distance_xy(world: World, x: Any, y: Any, px: Any, py: Any, mask: Any
     return out
 
 
+def moving_reach_distance_xy(world: World, x: Any, y: Any, pos: Any, vel: Any, reach: Any,
+                             mask: Any) -> Any:
+    """Distance from points ``x, y`` to the moving obstacles anywhere on their line of motion
+    within ``reach`` seconds of travel either way (a disc that may turn back at any moment is at
+    time ``tau`` somewhere between its reversed and its forward prediction); ``pos``, ``vel``
+    (M, 2) their state now, ``reach`` broadcasting against ``x`` (s)."""
+    out = jnp.full(jnp.shape(x), BIG, jnp.float32)
+    keep = mask & world.moving_valid
+    for m in range(world.moving.shape[0]):
+        row = world.moving[m]
+        vx, vy = vel[m, 0], vel[m, 1]
+        dx, dy = x - pos[m, 0], y - pos[m, 1]
+        vv = vx * vx + vy * vy
+        s = jnp.clip((dx * vx + dy * vy) / jnp.maximum(vv, 1e-12), -reach, reach)
+        qx = jnp.maximum(jnp.abs(dx - s * vx) - row[6], 0.0)
+        qy = jnp.maximum(jnp.abs(dy - s * vy) - row[7], 0.0)
+        d = jnp.sqrt(qx * qx + qy * qy + 1e-12) - row[5]
+        out = jnp.minimum(out, jnp.where(keep[m], d, BIG))
+    return out
+
+
 def box_distance(xy: Any, boxes: Any) -> Any:
     """Distance from points ``xy`` (..., 2) to boxes (U, 4): (..., U); 0 inside."""
     lo = boxes[:, :2]
