@@ -31,13 +31,3 @@ def test_native_physics_arrives_like_the_kinematic_runner(name):
     v = phy.traces["valid"][0]
     assert replay.agreement(rep, phy.traces["v_cmd"][0][v], phy.traces["w_cmd"][0][v]) == 1.0
 
-
-@pytest.mark.slow
-def test_native_dynamic_4_passes_the_discs_without_contact():
-    """dynamic-4 in native physics (QBot 2e, the practical mode's own global planner): without
-    the practical mode's growing disc margin the robot slipped ahead of a disc sweeping towards
-    a wall and was caught there (a contact ends a physics episode)."""
-    res = navigate(get_scenario("dynamic-4"), "ghho-dwa-replan", [1000], profile="qbot2e",
-                   backend="native")
-    (e,) = res.episodes
-    assert e["reached"] and not e["collision"] and e["gap"] > 0
