@@ -425,6 +425,7 @@ def test_moving_reach_covers_a_disc_that_turns_back_during_the_rollout():
     tau (it may turn back at any moment); the forward and reversed predictions are only the two
     ends of that stretch, and a point beside its middle is far from both."""
     from ghho_jax.dwa.world import moving_distance_xy, moving_reach_distance_xy
+    from ghho_jax.nav.navigate import controller_config
 
     w = world_of(empty(), moving=[[10.0, 10.0, 20.0, 10.0, 1.0, 0.4]])
     pos, vel = (jnp.asarray(a) for a in moving_state(w, jnp.float32(2.0)))   # at (12, 10), +x
@@ -439,8 +440,6 @@ def test_moving_reach_covers_a_disc_that_turns_back_during_the_rollout():
                         for s in (tau, -tau)))
     assert ends[0] > 1.6 > reach[0]              # beside the middle: far from both ends
     assert np.all(reach <= ends + 1e-6)
-    from ghho_jax.nav.navigate import controller_config
-
     assert controller_config("ghho-dwa-replan", "qbot2e").dwa.moving_reach      # practical mode
     assert not controller_config("ghho-dwa", "qbot2e").dwa.moving_reach         # the paper's
     assert ctl.PRACTICAL_DWA == {"moving_reach": True}

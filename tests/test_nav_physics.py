@@ -30,4 +30,3 @@ def test_native_physics_arrives_like_the_kinematic_runner(name):
     rep = replay.replay(phy, 0)
     v = phy.traces["valid"][0]
     assert replay.agreement(rep, phy.traces["v_cmd"][0][v], phy.traces["w_cmd"][0][v]) == 1.0
-
