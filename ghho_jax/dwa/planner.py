@@ -298,13 +298,15 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     c_known = known_clearance_of(world, points, cs, pose, vdt)           # (N, K), a buffer
     box_mask = sensed & world.box_valid
     c_static = jnp.minimum(c_known, box_distance_xy(gx, gy, world.boxes, box_mask))
+    # option (config docstring): with moving_reach a disc that may turn back at any moment is
+    # anywhere between its reversed and its forward prediction; moving_reverse alone checks the
+    # two ends of that stretch
+    two_ends = cfg.moving_reverse and not cfg.moving_reach
     if cfg.moving_reach:
-        # option (config docstring): a disc that may turn back at any moment is anywhere between
-        # its reversed and its forward prediction, not only at one of the two
         c_moving = moving_reach_distance_xy(world, gx, gy, mpos, mvel, ks[None, :], seen)
     else:
         c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
-    if cfg.moving_reverse and not cfg.moving_reach:
+    if two_ends:
         # a moving obstacle may turn back at any time (the discs sweep back and forth): the
         # rollouts keep clear of its reversed prediction too
         rev_x = mpos[:, 0:1] - ks[None, :] * mvel[:, 0:1]
@@ -357,7 +359,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         end_moving = moving_reach_distance_xy(world, end_x, end_y, mpos, mvel, ks[-1], seen)
     else:
         end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
-    if cfg.moving_reverse and not cfg.moving_reach:
+    if two_ends:
         end_moving = jnp.minimum(end_moving, moving_distance_xy(world, end_x, end_y, rev_x[:, -1:],
                                                                 rev_y[:, -1:], seen))
     if margin_k is not None:
