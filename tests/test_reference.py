@@ -431,3 +431,36 @@ def test_radius_on_movingai_maps(movingai):
                 assert path_clearance(occ, sol.path) >= r - 1e-6
                 # chords of the sampled arcs: shorter by <= 1.7e-7 per radian of arc
                 assert 0 <= sol.length - path_length(sol.path) < 1e-5
+
+
+def test_tables_of_a_map_with_added_boxes_equal_a_fresh_build():
+    """The per-map caches update a cached map's segment table and graph for a map that blocks a
+    few more cells (a replan's known map): the result equals a fresh build, entry for entry."""
+    import importlib
+
+    columns = importlib.import_module("ghho_jax.reference.columns")
+    grid = importlib.import_module("ghho_jax.reference.astar")
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        h, w = (int(v) for v in rng.integers(12, 30, 2))
+        base = rng.random((h, w)) < rng.uniform(0.05, 0.2)
+        occ = base.copy()
+        for _ in range(int(rng.integers(1, 4))):
+            x, y = int(rng.integers(0, w - 3)), int(rng.integers(0, h - 3))
+            occ[y:y + int(rng.integers(1, 4)), x:x + int(rng.integers(1, 4))] = True
+        for c in (0.7, 2.6):
+            columns.clear_caches()
+            grid.clear_caches()
+            fresh_table = columns.segment_table(occ, c)
+            fresh_graph = grid.grid_graph(occ, c)
+            columns.clear_caches()
+            grid.clear_caches()
+            columns.segment_table(base, c)
+            grid.grid_graph(base, c)
+            n_table, n_graph = columns.TABLE_CACHE.updates, grid.GRAPH_CACHE.updates
+            assert np.array_equal(columns.segment_table(occ, c), fresh_table)
+            assert (grid.grid_graph(occ, c) != fresh_graph).nnz == 0
+            assert columns.TABLE_CACHE.updates == n_table + 1
+            assert grid.GRAPH_CACHE.updates == n_graph + 1
+    columns.clear_caches()
+    grid.clear_caches()

@@ -4,10 +4,11 @@ Every plan keeps ``radius + plan_margin`` from the known obstacles (planner opti
 ``clearance``, in cells); where the map leaves no such way (a one-cell door for a wide robot) it
 is planned again with the radius plus 0.02 m. A replan (``ghho-dwa-replan``) plans from the
 robot's position on what it knows: the known map plus the unknown boxes it has sensed (never the
-moving discs). Before planning, an exact planner on that map (``anyangle``, radius = robot
-radius) decides whether a way exists at all: if not, the episode ends with "no way left". When a
-way exists but the planner finds none, the episode keeps its route (the planner failed, not the
-world). The requests of one pause are planned as one batch (``Replanner.many``).
+moving discs). Where the planner finds no path at either margin, an exact planner on that map
+(``anyangle``, radius = robot radius) decides whether a way exists at all: if not, the episode
+ends with "no way left"; if so, the episode keeps its route (the planner failed, not the world).
+A path found is a way (it keeps more than the radius), so the exact test runs only after a failed
+plan. The requests of one pause are planned as one batch (``Replanner.many``).
 """
 from __future__ import annotations
 
@@ -195,6 +196,7 @@ class Replanner:
         cfg = self.cfg
         out: list[Any] = [KEEP] * len(requests)
         todo = []          # (j, known map, start cell, goal cell, seed, robot xy)
+        exact = {}         # j -> (known occupancy, start cell, goal cell) for the way test
         for j, (i, robot, sensed, t) in enumerate(requests):
             sc = self.scenarios[i]
             gm = sc.grid_map
@@ -203,10 +205,11 @@ class Replanner:
             known = GridMap(occ, gm.resolution, gm.origin, gm.name)
             start = _start_cell(occ, gm, robot[:2], cfg.radius / gm.resolution)
             goal = tuple(int(v) for v in sc.goal)
-            if start is None or no_way(occ, gm, start, goal, cfg.radius):
+            if start is None:
                 self.no_way[i] = True
                 out[j] = None
                 continue
+            exact[j] = (occ, start, goal)
             if cfg.avoid_discs > 0:
                 known, start = self._with_disc_sweeps(i, occ, known, start, goal, robot, t)
             todo.append((j, known, start, goal, self.seeds[i] + 7919 * int(self.calls[i]),
@@ -226,8 +229,14 @@ class Replanner:
                 else:
                     left.append(item)
             todo = left
-        for j, *_ in todo:
-            self.failed[requests[j][0]] += 1
+        for j, *_ in todo:      # the planner found no way: is there none (exact)?
+            i = requests[j][0]
+            occ, start, goal = exact[j]
+            if no_way(occ, self.scenarios[i].grid_map, start, goal, cfg.radius):
+                self.no_way[i] = True
+                out[j] = None
+            else:
+                self.failed[i] += 1
         return out
 
     def _with_disc_sweeps(self, i, occ, known, start, goal, robot, t):

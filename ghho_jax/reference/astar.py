@@ -22,14 +22,15 @@ floating Dijkstra sum), so it reproduces the ``.scen`` lengths to rounding.
 
 Clearance (option ``clearance = c`` cells, default 0): a cell is a node only if its centre keeps
 distance ``>= c`` from the blocked set and the outside, and a move only if its segment does
-(exact, :func:`ghho_jax.reference.columns.segments_clear`); the graph is cached per (map, c).
+(exact, :func:`ghho_jax.reference.columns.segments_clear`); the graph is cached per (map, c),
+and the graph of a map that blocks a few more cells than a cached one is that one's, with the
+moves near the added cells tested again (:mod:`ghho_jax.reference.mapcache`).
 
 Coordinates: ``start``/``goal`` are integer cells ``(x, y)`` (``occupancy[y, x]``); the returned
 path is the sequence of cell centres in *grid coordinates* (``cell + 0.5``), shape ``(N, 2)``.
 """
 from __future__ import annotations
 
-import functools
 import math
 import time
 from typing import Any
@@ -40,6 +41,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
+from ghho_jax.reference.mapcache import MapCache
 from ghho_jax.result import PlanResult, plan_results
 
 SQRT2 = math.sqrt(2.0)
@@ -54,61 +56,141 @@ def _check_cells(occ: np.ndarray, start: Any, goal: Any) -> tuple[tuple[int, int
     return gm.check_cell("start", start), gm.check_cell("goal", goal)
 
 
-@functools.lru_cache(maxsize=8)
-def _grid_graph_cached(key: bytes, shape: tuple[int, int], clearance: float = 0.0) -> csr_matrix:
-    occ = np.frombuffer(key, dtype=bool).reshape(shape)
-    return _grid_graph(occ, clearance)
-
-
 def grid_graph(occupancy: np.ndarray, clearance: float = 0.0) -> csr_matrix:
     """The 8-connected graph :func:`astar` searches on ``occupancy`` at ``clearance`` (cells), from
     the per-map cache (built on first use)."""
-    occ = _check_occupancy(occupancy)
-    return _grid_graph_cached(occ.tobytes(), occ.shape, float(clearance))
+    return _graph(_check_occupancy(occupancy), clearance)
 
 
 def clear_caches() -> None:
     """Empty the per-map graph cache (the next query builds its graph again)."""
-    _grid_graph_cached.cache_clear()
+    GRAPH_CACHE.clear()
 
 
-def _grid_graph(occ: np.ndarray, clearance: float = 0.0) -> csr_matrix:
-    """Sparse (H*W, H*W) upper-triangular adjacency of the 8-connected, no-corner-cutting graph.
+#: The four move directions: (name, source cells, destination offset (dx, dy)). Each move's mask
+#: is indexed by its source cell in the slice ``MOVE_SLICES[name]`` of the map.
+_MOVES_DXY = {"right": (1, 0), "up": (0, 1), "diag": (1, 1), "anti": (-1, 1)}
 
-    Node id of cell (x, y) is ``y * W + x``; blocked cells are isolated nodes. ``clearance > 0``:
-    nodes and moves as the module docstring says."""
+
+def _move_cells(shape: tuple[int, int], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Source and destination node ids of every possible move of direction ``name`` (row-major
+    over its source cells)."""
+    h, w = shape
+    ids = np.arange(h * w).reshape(h, w)
+    if name == "right":
+        return ids[:, :-1], ids[:, 1:]
+    if name == "up":
+        return ids[:-1, :], ids[1:, :]
+    if name == "diag":
+        return ids[:-1, :-1], ids[1:, 1:]
+    return ids[:-1, 1:], ids[1:, :-1]     # anti: (x + 1, y) -> (x, y + 1)
+
+
+def _move_free(free: np.ndarray, name: str) -> np.ndarray:
+    """The moves of direction ``name`` between free nodes (a diagonal needs both orthogonally
+    adjacent cells free: no corner cutting)."""
+    if name == "right":
+        return free[:, :-1] & free[:, 1:]
+    if name == "up":
+        return free[:-1, :] & free[1:, :]
+    return free[:-1, :-1] & free[1:, 1:] & free[:-1, 1:] & free[1:, :-1]
+
+
+def _segments(shape, name, mask):
+    """The (source, destination) cell-centre segments of the moves in ``mask``."""
+    w = shape[1]
+    src, dst = (c[mask] for c in _move_cells(shape, name))
+    a = np.stack([src % w, src // w], 1) + 0.5
+    b = np.stack([dst % w, dst // w], 1) + 0.5
+    return a, b
+
+
+def _moves(occ: np.ndarray, clearance: float = 0.0) -> dict[str, np.ndarray]:
+    """The allowed moves of every direction (module docstring), as masks over source cells."""
     from ghho_jax.geometry import inflate_occupancy
     from ghho_jax.reference.columns import segments_clear
 
-    h, w = occ.shape
     free = ~(inflate_occupancy(occ, clearance) if clearance > 0 else occ)
-    ids = np.arange(h * w).reshape(h, w)
-    rows, cols, vals = [], [], []
+    out = {}
+    for name in _MOVES_DXY:
+        mask = _move_free(free, name)
+        if clearance > 0 and mask.any():
+            a, b = _segments(occ.shape, name, mask)
+            mask[mask] = segments_clear(occ, a, b, clearance)
+        out[name] = mask
+    return out
 
-    def add(mask: np.ndarray, src: np.ndarray, dst: np.ndarray, cost: float) -> None:
-        src, dst = src[mask], dst[mask]
-        if clearance > 0 and len(src):
-            a = np.stack([src % w, src // w], 1) + 0.5
-            b = np.stack([dst % w, dst // w], 1) + 0.5
-            keep = segments_clear(occ, a, b, clearance)
-            src, dst = src[keep], dst[keep]
+
+def _moves_update(parent_occ, parent, occ, added, clearance) -> dict[str, np.ndarray]:
+    """:func:`_moves` of ``occ`` from the moves of its subset ``parent_occ``
+    (:mod:`ghho_jax.reference.mapcache`): the moves between nodes that still keep the clearance,
+    tested again only against the added cells, where a move can come within the clearance of
+    one (an endpoint within ``ceil(c) + 1`` cells of it)."""
+    from scipy import ndimage
+
+    from ghho_jax.geometry import inflate_occupancy
+    from ghho_jax.reference.columns import clear_segments
+    from ghho_jax.reference.mapcache import added_squares
+
+    free = ~inflate_occupancy(occ, clearance)
+    k = int(math.ceil(clearance)) + 1
+    near = ndimage.binary_dilation(added, structure=np.ones((2 * k + 1, 2 * k + 1), bool))
+    squares = added_squares(added)
+    out = {}
+    for name in _MOVES_DXY:
+        mask = parent[name] & _move_free(free, name)
+        test = mask & _touches(near, name)
+        if test.any():
+            a, b = _segments(occ.shape, name, test)
+            mask[test] = clear_segments(squares, a, b, clearance)
+        out[name] = mask
+    return out
+
+
+def _touches(near: np.ndarray, name: str) -> np.ndarray:
+    """The moves of direction ``name`` with an endpoint in ``near``."""
+    if name == "right":
+        return near[:, :-1] | near[:, 1:]
+    if name == "up":
+        return near[:-1, :] | near[1:, :]
+    if name == "diag":
+        return near[:-1, :-1] | near[1:, 1:]
+    return near[:-1, 1:] | near[1:, :-1]
+
+
+def _to_graph(shape: tuple[int, int], moves: dict[str, np.ndarray]) -> csr_matrix:
+    """Sparse (H*W, H*W) upper-triangular adjacency of the moves (node id of cell (x, y) is
+    ``y * W + x``; blocked cells are isolated nodes)."""
+    h, w = shape
+    rows, cols, vals = [], [], []
+    for name, (dx, dy) in _MOVES_DXY.items():
+        src, dst = (c[moves[name]] for c in _move_cells(shape, name))
         rows.append(src)
         cols.append(dst)
-        vals.append(np.full(len(src), cost))
-
-    # right: (x, y) -> (x + 1, y)
-    add(free[:, :-1] & free[:, 1:], ids[:, :-1], ids[:, 1:], 1.0)
-    # up: (x, y) -> (x, y + 1)
-    add(free[:-1, :] & free[1:, :], ids[:-1, :], ids[1:, :], 1.0)
-    # diagonal (x, y) -> (x + 1, y + 1): needs (x + 1, y) and (x, y + 1) free
-    diag = free[:-1, :-1] & free[1:, 1:] & free[:-1, 1:] & free[1:, :-1]
-    add(diag, ids[:-1, :-1], ids[1:, 1:], SQRT2)
-    # anti-diagonal (x + 1, y) -> (x, y + 1): same four cells
-    add(diag, ids[:-1, 1:], ids[1:, :-1], SQRT2)
+        vals.append(np.full(len(src), SQRT2 if dx and dy else 1.0))
     r = np.concatenate(rows)
     c = np.concatenate(cols)
     v = np.concatenate(vals)
     return coo_matrix((v, (r, c)), shape=(h * w, h * w)).tocsr()
+
+
+def _graph_built(occ, clearance):
+    moves = _moves(occ, clearance)
+    return moves, _to_graph(occ.shape, moves)
+
+
+def _graph_updated(parent_occ, parent, occ, added, clearance):
+    moves = _moves_update(parent_occ, parent[0], occ, added, clearance)
+    return moves, _to_graph(occ.shape, moves)
+
+
+#: The graphs built so far, with their moves (per map and clearance;
+#: :mod:`ghho_jax.reference.mapcache`).
+GRAPH_CACHE = MapCache(_graph_built, _graph_updated)
+
+
+def _graph(occ: np.ndarray, clearance: float = 0.0) -> csr_matrix:
+    return GRAPH_CACHE.get(occ, clearance)[1]
 
 
 def _octile_length(cells: np.ndarray) -> float:
@@ -131,7 +213,7 @@ def astar(occupancy: np.ndarray, start: tuple[int, int],
     h, w = occ.shape
     if (sx, sy) == (gx, gy):
         return np.array([[sx + 0.5, sy + 0.5]]), 0.0
-    graph = _grid_graph_cached(occ.tobytes(), occ.shape, float(clearance))
+    graph = _graph(occ, clearance)
     s, g = sy * w + sx, gy * w + gx
     dist, pred = dijkstra(graph, directed=False, indices=s, return_predecessors=True)
     if not np.isfinite(dist[g]):

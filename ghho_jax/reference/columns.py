@@ -32,7 +32,6 @@ Exact optimum (:func:`column_optimum`, planner ``column_dp``)
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from typing import Any
@@ -43,6 +42,7 @@ from ghho_jax.errors import InputError, check_number
 from ghho_jax.geometry import (GridIndex, inflate_occupancy, path_clearance, polyline_free,
                                segment_free, segment_square_distance)
 from ghho_jax.maps.gridmap import GridMap
+from ghho_jax.reference.mapcache import MapCache, added_squares
 from ghho_jax.result import PlanResult, plan_results
 
 #: Largest segment table built (entries of ``(W' - 1, H', H')``); larger maps need another
@@ -120,10 +120,10 @@ def segments_clear(occupancy: np.ndarray, a: np.ndarray, b: np.ndarray, c: float
     if c <= 0:
         return np.ones(len(a), bool)
     squares = _boundary_squares(np.asarray(occupancy, bool), int(math.ceil(c)) + 1)
-    return _clear_segments(squares, a, b, c)
+    return clear_segments(squares, a, b, c)
 
 
-def _clear_segments(squares: np.ndarray, a: np.ndarray, b: np.ndarray, c: float,
+def clear_segments(squares: np.ndarray, a: np.ndarray, b: np.ndarray, c: float,
                     budget: int = 4_000_000) -> np.ndarray:
     """Exact: distance from each segment ``a[i] -> b[i]`` to the squares is ``>= c``. Squares whose
     x or y gap to the segment's bounding box is ``>= c`` cannot be closer than ``c`` and are skipped
@@ -168,17 +168,50 @@ def _table_uncached(occ: np.ndarray, clearance: float) -> np.ndarray:
             sq = squares[(squares[:, 0] + 1.0 > j + 0.5 - clearance)
                          & (squares[:, 0] < j + 1.5 + clearance)]
             idx = np.nonzero(ok)[0]
-            ok[idx] = _clear_segments(sq, a[idx], b[idx], clearance)
+            ok[idx] = clear_segments(sq, a[idx], b[idx], clearance)
         table[j, rr, ss] = ok
     return table
 
 
-@functools.lru_cache(maxsize=8)
-def _table_cached(key: bytes, shape: tuple[int, int], clearance: float) -> np.ndarray:
-    occ = np.frombuffer(key, dtype=bool).reshape(shape)
+def _table_update(parent_occ: np.ndarray, parent: np.ndarray, occ: np.ndarray, added: np.ndarray,
+                  clearance: float) -> np.ndarray:
+    """:func:`_table_uncached` of ``occ`` from the table of its subset ``parent_occ``
+    (:mod:`ghho_jax.reference.mapcache`): the entries whose cells still keep the clearance,
+    tested again only against the added cells, in the slices they can reach."""
+    cell_ok = free_cells(occ, clearance)
+    table = parent & cell_ok[:-1, :, None] & cell_ok[1:, None, :]
+    squares = added_squares(added)
+    for j in range(table.shape[0]):
+        sq = squares[(squares[:, 0] + 1.0 > j + 0.5 - clearance)
+                     & (squares[:, 0] < j + 1.5 + clearance)]
+        if not len(sq):
+            continue
+        rr, ss = np.nonzero(table[j])
+        a = np.stack([np.full(len(rr), j + 0.5), rr + 0.5], 1)
+        b = np.stack([np.full(len(rr), j + 1.5), ss + 0.5], 1)
+        table[j, rr, ss] = clear_segments(sq, a, b, clearance)
+    return table
+
+
+def _table_built(occ: np.ndarray, clearance: float) -> np.ndarray:
     table = _table_uncached(occ, clearance)
     table.setflags(write=False)
     return table
+
+
+def _table_updated(*args) -> np.ndarray:
+    table = _table_update(*args)
+    table.setflags(write=False)
+    return table
+
+
+#: The segment tables built so far (per map and clearance; :mod:`ghho_jax.reference.mapcache`).
+TABLE_CACHE = MapCache(_table_built, _table_updated)
+
+
+def clear_caches() -> None:
+    """Empty the per-map table cache (the next query builds its table again)."""
+    TABLE_CACHE.clear()
 
 
 def segment_table(occupancy: np.ndarray, clearance: float = 0.0) -> np.ndarray:
@@ -192,7 +225,7 @@ def segment_table(occupancy: np.ndarray, clearance: float = 0.0) -> np.ndarray:
         raise InputError("encoding", "column",
                          f"map too large for the column encoding's segment table ({w - 1} x {h} x "
                          f"{h} > {TABLE_MAX_ENTRIES}); use encoding='waypoints'")
-    return _table_cached(occ.tobytes(), occ.shape, float(clearance))
+    return TABLE_CACHE.get(occ, clearance)
 
 
 def free_cells(occupancy: np.ndarray, clearance: float = 0.0) -> np.ndarray:
