@@ -443,3 +443,28 @@ def test_moving_reach_covers_a_disc_that_turns_back_during_the_rollout():
     assert controller_config("ghho-dwa-replan", "qbot2e").dwa.moving_reach      # practical mode
     assert not controller_config("ghho-dwa", "qbot2e").dwa.moving_reach         # the paper's
     assert ctl.PRACTICAL_DWA == {"moving_reach": True}
+
+
+def test_the_qbot_samples_only_what_its_wheels_can_drive():
+    """V_s of a differential drive: both wheel rims within 0.7 m/s, 0.23 m apart (the Kobuki
+    driver; the MJCF clips its wheel servos there). At 0.7 m/s, with a target to the left, the
+    fast turning samples of the window are inadmissible, so the command is one the physics robot
+    follows; the paper's Table 9 robot has no wheel limit."""
+    from ghho_jax.dwa.planner import window
+    from ghho_jax.sim.arena import WHEEL_RADIUS, WHEEL_TRACK, load_robot_spec
+
+    cfg = default_config("qbot2e", safety_distance=0.05, record_candidates=True)
+    assert cfg.wheel_track == pytest.approx(WHEEL_TRACK)
+    spec = load_robot_spec()
+    servo = max(a.ctrlrange[1] for a in spec.actuators)
+    assert cfg.wheel_speed_max == pytest.approx(servo * WHEEL_RADIUS)
+    state = jnp.array([20.0, CY, 0.0, 0.7, 0.5], jnp.float32)
+    goal = jnp.array([22.0, CY + 3.0], jnp.float32)
+    v, om, info = dwa_step(cfg, world_of(empty()), state, goal, 0.0, jnp.zeros((1,), bool))
+    vs, ws = (np.asarray(a) for a in window(cfg, state[3], state[4]))
+    adm = np.asarray(info.candidate_admissible)
+    wheel = np.abs(vs) + 0.5 * WHEEL_TRACK * np.abs(ws)
+    assert adm.any() and (~adm & (wheel > 0.7 + 1e-6)).any()
+    assert np.all(wheel[adm] <= 0.7 + 1e-6)
+    assert float(v) + 0.5 * WHEEL_TRACK * abs(float(om)) <= 0.7 + 1e-6
+    assert default_config("paper").wheel_track == 0.0

@@ -9,7 +9,14 @@ Profiles
 50 deg/s^2, resolutions 0.02 m/s and 1 deg/s, dt 0.1 s, prediction 3 s; radius 0.3 m (the paper
 gives none). ``qbot2e`` -- the QBot 2e's Kobuki base: radius 0.176 m, 0.7 m/s, 180 deg/s,
 0.5 m/s^2 and 3.5 rad/s^2 (the Kobuki driver's limiter), resolutions 0.01 m/s and 2 deg/s,
-prediction 2 s. Decelerations equal accelerations; v_min = 0.
+prediction 2 s, and the wheel limit: each wheel's rim at most 0.7 m/s, 0.23 m apart (the
+Kobuki driver; ``models/qbot2e.xml`` clips its wheel servos there). Decelerations equal
+accelerations; v_min = 0.
+
+Velocity space (Eq. (17)'s V_s): ``[v_min, v_max] x [-w_max, w_max]``, and for a robot with a
+``wheel_track`` the pairs its wheels can drive, ``|v| + |w| wheel_track / 2 <=
+wheel_speed_max`` (a differential drive turns at top speed only by slowing down: the QBot 2e
+turns at 180 deg/s only below 0.34 m/s). Samples outside it are inadmissible.
 
 Samples (Eqs. (17)-(18)): the dynamic window intersected with the limits, sampled on a static
 ``n_v x n_w`` grid spanning it (``n = round(window / resolution) + 1`` unless set).
@@ -74,6 +81,8 @@ class DWAConfig:
     acc_w: float = math.radians(50.0)
     brake_v: float = 0.2
     brake_w: float = math.radians(50.0)
+    wheel_track: float = 0.0            # m between the drive wheels; 0: no wheel-speed limit
+    wheel_speed_max: float = math.inf   # m/s at each wheel's rim
     v_res: float = 0.02
     w_res: float = math.radians(1.0)
     dt: float = 0.1
@@ -173,11 +182,11 @@ class DWAConfig:
             check_number(f, getattr(self, f), positive=True)
         for f in ("v_min", "safety_distance", "brake_margin_steps", "trap_connect_ratio",
                   "sector_min_half_angle", "trap_min_half_angle", "ray_hit_tol", "sector_d0",
-                  "moving_margin", "moving_margin_rate"):
+                  "moving_margin", "moving_margin_rate", "wheel_track"):
             check_number(f, getattr(self, f), nonnegative=True)
         for f in ("alpha", "beta", "gamma", "epsilon", "attraction_weight", "trap_weight"):
             check_number(f, getattr(self, f))
-        for f in ("sector_max_range", "trap_max_range"):
+        for f in ("sector_max_range", "trap_max_range", "wheel_speed_max"):
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and v > 0):
                 raise InputError(f, v, "must be > 0 (inf allowed)")
@@ -214,7 +223,8 @@ _PROFILE_VALUES: dict[str, dict[str, Any]] = {
     "paper": {},
     "qbot2e": dict(
         profile="qbot2e", radius=0.176, v_min=0.0, v_max=0.7, w_max=math.radians(180.0),
-        acc_v=0.5, acc_w=3.5, brake_v=0.5, brake_w=3.5, v_res=0.01, w_res=math.radians(2.0),
+        acc_v=0.5, acc_w=3.5, brake_v=0.5, brake_w=3.5, wheel_track=0.23, wheel_speed_max=0.7,
+        v_res=0.01, w_res=math.radians(2.0),
         dt=0.1, horizon=2.0, sector_d0=0.176, sector_delta=0.6, clearance_cap=0.5,
         subgoal_radius=0.3, goal_tolerance=0.15, sensor_range=5.0, trap_max_range=5.0),
 }

@@ -373,6 +373,8 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     if cfg.admissible_omega:
         slack = jnp.minimum(slack, dist - w * w / (2.0 * cfg.brake_w))
     ok = slack >= 0
+    if cfg.wheel_track > 0:       # V_s of a differential drive (config docstring)
+        ok = ok & (jnp.abs(v) + 0.5 * cfg.wheel_track * jnp.abs(w) <= cfg.wheel_speed_max + 1e-6)
     d_target = jnp.sqrt(jnp.sum((subgoal - xy) ** 2))
     # |heading error| to the target, for the navigation fixes that need it
     target_err = jnp.abs(costs.wrap(jnp.arctan2(subgoal[1] - xy[1], subgoal[0] - xy[0]) - th))
@@ -381,7 +383,11 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         # has radius d / (2 sin|e|); a robot faster than w_max times that radius circles the
         # target. Samples above the cap are inadmissible, except the slowest of the window.
         sin_e = jnp.where(target_err > jnp.pi / 2, 1.0, jnp.sin(target_err))
-        v_turn = cfg.w_max * d_target / (2.0 * jnp.maximum(sin_e, 1e-6))
+        radius = d_target / (2.0 * jnp.maximum(sin_e, 1e-6))
+        v_turn = cfg.w_max * radius
+        if cfg.wheel_track > 0:   # at speed v the wheels leave |w| <= (wheel_speed_max - v) / (L/2)
+            v_turn = jnp.minimum(v_turn, cfg.wheel_speed_max * radius
+                                 / (radius + 0.5 * cfg.wheel_track))
         ok = ok & (v <= jnp.maximum(v_turn, vs[0]) + 1e-6)
     if v_cap is not None:
         ok = ok & (v <= jnp.maximum(v_cap, vs[0]) + 1e-6)
