@@ -67,33 +67,36 @@ def clear_caches() -> None:
     GRAPH_CACHE.clear()
 
 
-#: The four move directions: (name, source cells, destination offset (dx, dy)). Each move's mask
-#: is indexed by its source cell in the slice ``MOVE_SLICES[name]`` of the map.
-_MOVES_DXY = {"right": (1, 0), "up": (0, 1), "diag": (1, 1), "anti": (-1, 1)}
+#: The four move directions: the (source, destination) cells of every possible move, as slices
+#: of a (H, W) array; a move's mask is indexed like its source slice (row-major).
+_ENDS = {
+    "right": ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+    "up": ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+    "diag": ((slice(None, -1), slice(None, -1)), (slice(1, None), slice(1, None))),
+    "anti": ((slice(None, -1), slice(1, None)), (slice(1, None), slice(None, -1))),  # (x+1, y) -> (x, y+1)
+}
+_DIAGONAL = ("diag", "anti")
+
+
+def _ends(a: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``a`` at the source and at the destination cell of every move of direction ``name``."""
+    src, dst = _ENDS[name]
+    return a[src], a[dst]
 
 
 def _move_cells(shape: tuple[int, int], name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Source and destination node ids of every possible move of direction ``name`` (row-major
-    over its source cells)."""
-    h, w = shape
-    ids = np.arange(h * w).reshape(h, w)
-    if name == "right":
-        return ids[:, :-1], ids[:, 1:]
-    if name == "up":
-        return ids[:-1, :], ids[1:, :]
-    if name == "diag":
-        return ids[:-1, :-1], ids[1:, 1:]
-    return ids[:-1, 1:], ids[1:, :-1]     # anti: (x + 1, y) -> (x, y + 1)
+    """Source and destination node ids of every possible move of direction ``name``."""
+    return _ends(np.arange(shape[0] * shape[1]).reshape(shape), name)
 
 
 def _move_free(free: np.ndarray, name: str) -> np.ndarray:
-    """The moves of direction ``name`` between free nodes (a diagonal needs both orthogonally
-    adjacent cells free: no corner cutting)."""
-    if name == "right":
-        return free[:, :-1] & free[:, 1:]
-    if name == "up":
-        return free[:-1, :] & free[1:, :]
-    return free[:-1, :-1] & free[1:, 1:] & free[:-1, 1:] & free[1:, :-1]
+    """The moves of direction ``name`` between free nodes (a diagonal needs all four cells of its
+    2 x 2 block free: no corner cutting)."""
+    if name in _DIAGONAL:
+        (a, b), (c, d) = _ends(free, "diag"), _ends(free, "anti")
+        return a & b & c & d
+    a, b = _ends(free, name)
+    return a & b
 
 
 def _segments(shape, name, mask):
@@ -112,7 +115,7 @@ def _moves(occ: np.ndarray, clearance: float = 0.0) -> dict[str, np.ndarray]:
 
     free = ~(inflate_occupancy(occ, clearance) if clearance > 0 else occ)
     out = {}
-    for name in _MOVES_DXY:
+    for name in _ENDS:
         mask = _move_free(free, name)
         if clearance > 0 and mask.any():
             a, b = _segments(occ.shape, name, mask)
@@ -137,9 +140,9 @@ def _moves_update(parent_occ, parent, occ, added, clearance) -> dict[str, np.nda
     near = ndimage.binary_dilation(added, structure=np.ones((2 * k + 1, 2 * k + 1), bool))
     squares = added_squares(added)
     out = {}
-    for name in _MOVES_DXY:
+    for name in _ENDS:
         mask = parent[name] & _move_free(free, name)
-        test = mask & _touches(near, name)
+        test = mask & np.logical_or(*_ends(near, name))
         if test.any():
             a, b = _segments(occ.shape, name, test)
             mask[test] = clear_segments(squares, a, b, clearance)
@@ -147,27 +150,16 @@ def _moves_update(parent_occ, parent, occ, added, clearance) -> dict[str, np.nda
     return out
 
 
-def _touches(near: np.ndarray, name: str) -> np.ndarray:
-    """The moves of direction ``name`` with an endpoint in ``near``."""
-    if name == "right":
-        return near[:, :-1] | near[:, 1:]
-    if name == "up":
-        return near[:-1, :] | near[1:, :]
-    if name == "diag":
-        return near[:-1, :-1] | near[1:, 1:]
-    return near[:-1, 1:] | near[1:, :-1]
-
-
 def _to_graph(shape: tuple[int, int], moves: dict[str, np.ndarray]) -> csr_matrix:
     """Sparse (H*W, H*W) upper-triangular adjacency of the moves (node id of cell (x, y) is
     ``y * W + x``; blocked cells are isolated nodes)."""
     h, w = shape
     rows, cols, vals = [], [], []
-    for name, (dx, dy) in _MOVES_DXY.items():
+    for name in _ENDS:
         src, dst = (c[moves[name]] for c in _move_cells(shape, name))
         rows.append(src)
         cols.append(dst)
-        vals.append(np.full(len(src), SQRT2 if dx and dy else 1.0))
+        vals.append(np.full(len(src), SQRT2 if name in _DIAGONAL else 1.0))
     r = np.concatenate(rows)
     c = np.concatenate(cols)
     v = np.concatenate(vals)
