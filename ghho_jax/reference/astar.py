@@ -41,7 +41,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ghho_jax.errors import InputError
 from ghho_jax.maps.gridmap import GridMap
-from ghho_jax.reference.mapcache import MapCache
+from ghho_jax.reference.mapcache import MapCache, added_squares
 from ghho_jax.result import PlanResult, plan_results
 
 SQRT2 = math.sqrt(2.0)
@@ -68,12 +68,13 @@ def clear_caches() -> None:
 
 
 #: The four move directions: the (source, destination) cells of every possible move, as slices
-#: of a (H, W) array; a move's mask is indexed like its source slice (row-major).
+#: of a (H, W) array ("anti": (x + 1, y) -> (x, y + 1)); a move's mask is indexed like its source
+#: slice (row-major).
 _ENDS = {
     "right": ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
     "up": ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
     "diag": ((slice(None, -1), slice(None, -1)), (slice(1, None), slice(1, None))),
-    "anti": ((slice(None, -1), slice(1, None)), (slice(1, None), slice(None, -1))),  # (x+1, y) -> (x, y+1)
+    "anti": ((slice(None, -1), slice(1, None)), (slice(1, None), slice(None, -1))),
 }
 _DIAGONAL = ("diag", "anti")
 
@@ -133,7 +134,6 @@ def _moves_update(parent_occ, parent, occ, added, clearance) -> dict[str, np.nda
 
     from ghho_jax.geometry import inflate_occupancy
     from ghho_jax.reference.columns import clear_segments
-    from ghho_jax.reference.mapcache import added_squares
 
     free = ~inflate_occupancy(occ, clearance)
     k = int(math.ceil(clearance)) + 1

@@ -124,7 +124,7 @@ def segments_clear(occupancy: np.ndarray, a: np.ndarray, b: np.ndarray, c: float
 
 
 def clear_segments(squares: np.ndarray, a: np.ndarray, b: np.ndarray, c: float,
-                    budget: int = 4_000_000) -> np.ndarray:
+                   budget: int = 4_000_000) -> np.ndarray:
     """Exact: distance from each segment ``a[i] -> b[i]`` to the squares is ``>= c``. Squares whose
     x or y gap to the segment's bounding box is ``>= c`` cannot be closer than ``c`` and are skipped
     (they are masked before the exact distance)."""
