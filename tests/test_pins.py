@@ -22,9 +22,11 @@ def test_ghho_lengths_are_pinned():
 def test_a_navigation_episode_is_pinned():
     from ghho_jax.nav.navigate import navigate
 
-    res = navigate(rooms([(1.65, 0.7)]), "ghho-dwa-replan", [0], global_algo="anyangle",
+    # the door at 1.55 m: with the door at 1.65 m the episode meets a near-tie of two samples
+    # that the LLVM levels of `make test` (0) and `make test-all` (1) break differently
+    res = navigate(rooms([(1.55, 0.7)]), "ghho-dwa-replan", [0], global_algo="anyangle",
                    traces=False)
     e = res.episodes[0]
-    assert e["steps"] == 116
-    assert e["time_s"] == pytest.approx(11.600008, abs=1e-5)
-    assert e["length"] == pytest.approx(4.255181789398193, rel=1e-6)
+    assert e["steps"] == 132
+    assert e["time_s"] == pytest.approx(13.200014, abs=1e-5)
+    assert e["length"] == pytest.approx(4.501999855041504, rel=1e-6)
