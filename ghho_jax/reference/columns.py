@@ -148,6 +148,19 @@ def clear_segments(squares: np.ndarray, a: np.ndarray, b: np.ndarray, c: float,
     return out
 
 
+def _slice_segments(j: int, rr: np.ndarray, ss: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The segments from the centres of cells ``(j, rr)`` to ``(j + 1, ss)``."""
+    a = np.stack([np.full(len(rr), j + 0.5), rr + 0.5], 1)
+    b = np.stack([np.full(len(rr), j + 1.5), ss + 0.5], 1)
+    return a, b
+
+
+def _near_slice(squares: np.ndarray, j: int, clearance: float) -> np.ndarray:
+    """The squares that a segment of slice ``j`` can come within ``clearance`` of (by x)."""
+    return squares[(squares[:, 0] + 1.0 > j + 0.5 - clearance)
+                   & (squares[:, 0] < j + 1.5 + clearance)]
+
+
 def _table_uncached(occ: np.ndarray, clearance: float) -> np.ndarray:
     h, w = occ.shape
     index = GridIndex.build(occ)
@@ -161,14 +174,11 @@ def _table_uncached(occ: np.ndarray, clearance: float) -> np.ndarray:
         rr, ss = r[cand], s[cand]
         if len(rr) == 0:
             continue
-        a = np.stack([np.full(len(rr), j + 0.5), rr + 0.5], 1)
-        b = np.stack([np.full(len(rr), j + 1.5), ss + 0.5], 1)
+        a, b = _slice_segments(j, rr, ss)
         ok = segment_free(index, a, b, max_columns=3)
         if clearance > 0:
-            sq = squares[(squares[:, 0] + 1.0 > j + 0.5 - clearance)
-                         & (squares[:, 0] < j + 1.5 + clearance)]
             idx = np.nonzero(ok)[0]
-            ok[idx] = clear_segments(sq, a[idx], b[idx], clearance)
+            ok[idx] = clear_segments(_near_slice(squares, j, clearance), a[idx], b[idx], clearance)
         table[j, rr, ss] = ok
     return table
 
@@ -182,31 +192,25 @@ def _table_update(parent_occ: np.ndarray, parent: np.ndarray, occ: np.ndarray, a
     table = parent & cell_ok[:-1, :, None] & cell_ok[1:, None, :]
     squares = added_squares(added)
     for j in range(table.shape[0]):
-        sq = squares[(squares[:, 0] + 1.0 > j + 0.5 - clearance)
-                     & (squares[:, 0] < j + 1.5 + clearance)]
+        sq = _near_slice(squares, j, clearance)
         if not len(sq):
             continue
         rr, ss = np.nonzero(table[j])
-        a = np.stack([np.full(len(rr), j + 0.5), rr + 0.5], 1)
-        b = np.stack([np.full(len(rr), j + 1.5), ss + 0.5], 1)
-        table[j, rr, ss] = clear_segments(sq, a, b, clearance)
+        table[j, rr, ss] = clear_segments(sq, *_slice_segments(j, rr, ss), clearance)
     return table
 
 
-def _table_built(occ: np.ndarray, clearance: float) -> np.ndarray:
-    table = _table_uncached(occ, clearance)
-    table.setflags(write=False)
-    return table
-
-
-def _table_updated(*args) -> np.ndarray:
-    table = _table_update(*args)
-    table.setflags(write=False)
-    return table
+def _read_only(fn):
+    """``fn`` whose returned table is made read-only (it is shared through the cache)."""
+    def wrapped(*args):
+        table = fn(*args)
+        table.setflags(write=False)
+        return table
+    return wrapped
 
 
 #: The segment tables built so far (per map and clearance; :mod:`ghho_jax.reference.mapcache`).
-TABLE_CACHE = MapCache(_table_built, _table_updated)
+TABLE_CACHE = MapCache(_read_only(_table_uncached), _read_only(_table_update))
 
 
 def clear_caches() -> None:

@@ -46,9 +46,9 @@ class MapCache:
         if parent is None:
             value = self.build(occ, clearance)
         else:
-            pkey, (pocc, pvalue) = parent
+            pkey, (pocc, pvalue), added = parent
             self._items.move_to_end(pkey)
-            value = self.update(pocc, pvalue, occ, occ & ~pocc, clearance)
+            value = self.update(pocc, pvalue, occ, added, clearance)
             self.updates += 1
         self._items[key] = (occ.copy(), value)
         while len(self._items) > self.maxsize:
@@ -56,8 +56,8 @@ class MapCache:
         return value
 
     def _parent(self, occ: np.ndarray, clearance: float):
-        """The cached map of the same shape and clearance that ``occ`` contains, with the fewest
-        added cells (at most the share), or None."""
+        """``(key, item, added cells)`` of the cached map of the same shape and clearance that
+        ``occ`` contains, with the fewest added cells (at most the share), or None."""
         best, best_n = None, int(MAX_ADDED_SHARE * occ.size)
         for key, item in self._items.items():
             shape, c, _ = key
@@ -66,9 +66,10 @@ class MapCache:
             pocc = item[0]
             if (pocc & ~occ).any():
                 continue
-            n = int(np.count_nonzero(occ & ~pocc))
+            added = occ & ~pocc
+            n = int(np.count_nonzero(added))
             if n <= best_n:
-                best, best_n = (key, item), n
+                best, best_n = (key, item, added), n
         return best
 
     def clear(self) -> None:
