@@ -49,7 +49,11 @@ Values the paper leaves unset (our choices)
   discs sweep back and forth); ``moving_reach`` (beyond the paper) keeps them clear of the whole
   stretch between the reversed and the forward prediction, where a disc that turns back during
   the rollout is (``moving_reverse`` checks the two ends only); ``moving_margin`` +
-  ``moving_margin_rate`` t grow their footprint.
+  ``moving_margin_rate`` t grow their footprint. ``moving_patrol`` (beyond the paper, off by
+  default) instead predicts each sensed disc on its patrol: back and forth between the two ends
+  of its segment, where it really is at every rollout time. It assumes the robot knows each
+  disc's segment (as the replanner's ``avoid_discs`` does), not only its position and velocity;
+  ``moving_reverse`` and ``moving_reach`` are then not needed (the prediction is exact).
 * Clearance term capped at ``clearance_cap`` (1.5 m / 0.5 m). Key points are reached within
   ``subgoal_radius`` (1 m / 0.3 m), the goal within ``goal_tolerance`` (0.5 m / 0.15 m).
 """
@@ -135,6 +139,7 @@ class DWAConfig:
     moving_margin_rate: float = 0.0
     moving_reverse: bool = False
     moving_reach: bool = False
+    moving_patrol: bool = False
     # ---- targets (read by the controller)
     subgoal_radius: float = 1.0
     goal_tolerance: float = 0.5
@@ -192,7 +197,7 @@ class DWAConfig:
                 raise InputError(f, v, "must be > 0 (inf allowed)")
         for f in ("use_sector", "use_dynamic_weighting", "use_attraction", "admissible_omega",
                   "turn_speed_limit", "trap_full_fan", "trap_ignore_border", "sense_moving",
-                  "moving_reverse", "moving_reach", "record_candidates"):
+                  "moving_reverse", "moving_reach", "moving_patrol", "record_candidates"):
             if not isinstance(getattr(self, f), bool):
                 raise InputError(f, getattr(self, f), "must be true or false")
         if not self.v_min < self.v_max:

@@ -291,8 +291,12 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
         return x.reshape(n, k_steps), y.reshape(n, k_steps)                # (N, K), v-major
 
     ks = jnp.arange(1, k_steps + 1, dtype=jnp.float32) * cfg.dt          # (K,)
-    pred_x = mpos[:, 0:1] + ks[None, :] * mvel[:, 0:1]                   # (M, K)
-    pred_y = mpos[:, 1:2] + ks[None, :] * mvel[:, 1:2]
+    if cfg.moving_patrol:    # option (config docstring): where each disc is on its patrol
+        pred = jax.vmap(lambda tk: moving_state(world, t + tk)[0], out_axes=1)(ks)   # (M, K, 2)
+        pred_x, pred_y = pred[..., 0], pred[..., 1]
+    else:
+        pred_x = mpos[:, 0:1] + ks[None, :] * mvel[:, 0:1]               # (M, K)
+        pred_y = mpos[:, 1:2] + ks[None, :] * mvel[:, 1:2]
     gx, gy = points(cs, pose, vdt)
     # the known-map lookup evaluates the points inside its index pass (world.known_clearance_of)
     c_known = known_clearance_of(world, points, cs, pose, vdt)           # (N, K), a buffer
@@ -301,8 +305,9 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # option (config docstring): with moving_reach a disc that may turn back at any moment is
     # anywhere between its reversed and its forward prediction; moving_reverse alone checks the
     # two ends of that stretch
-    two_ends = cfg.moving_reverse and not cfg.moving_reach
-    if cfg.moving_reach:
+    two_ends = cfg.moving_reverse and not cfg.moving_reach and not cfg.moving_patrol
+    reach = cfg.moving_reach and not cfg.moving_patrol
+    if reach:
         c_moving = moving_reach_distance_xy(world, gx, gy, mpos, mvel, ks[None, :], seen)
     else:
         c_moving = moving_distance_xy(world, gx, gy, pred_x[:, None, :], pred_y[:, None, :], seen)
@@ -330,9 +335,11 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     s_now = static_clearance_xy(world, xy[0], xy[1], sensed)
     c_now = jnp.minimum(s_now, moving_distance_xy(world, xy[0], xy[1], mpos[:, 0], mpos[:, 1],
                                                   seen))
-    c_next = jnp.minimum(s_now, moving_distance_xy(
-        world, xy[0], xy[1], mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1],
-        seen))
+    if cfg.moving_patrol:
+        nxt_x, nxt_y = pred_x[:, 0], pred_y[:, 0]
+    else:
+        nxt_x, nxt_y = mpos[:, 0] + cfg.dt * mvel[:, 0], mpos[:, 1] + cfg.dt * mvel[:, 1]
+    c_next = jnp.minimum(s_now, moving_distance_xy(world, xy[0], xy[1], nxt_x, nxt_y, seen))
     keep = jnp.where(c_now < cfg.radius + 1e-3, jnp.maximum(c_now, c_next) + 1e-3,
                      jnp.maximum(jnp.minimum(keep, c_now - 1e-3), cfg.radius))
     gap_k = jnp.minimum(c_static, c_moving) - keep                       # (N, K)
@@ -355,7 +362,7 @@ def _dwa_step(config: DWAConfig, world: World, robot_state: Any, subgoal: Any, t
     # the per-obstacle distances of every rollout point as separate buffers instead of fusing
     # them into the reduction
     end_x, end_y = gx[:, -1], gy[:, -1]
-    if cfg.moving_reach:
+    if reach:
         end_moving = moving_reach_distance_xy(world, end_x, end_y, mpos, mvel, ks[-1], seen)
     else:
         end_moving = moving_distance_xy(world, end_x, end_y, pred_x[:, -1:], pred_y[:, -1:], seen)
