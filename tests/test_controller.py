@@ -154,14 +154,20 @@ def test_a_recovery_started_at_speed_brakes_along_a_free_arc_before_it_turns_in_
     pose, vel = jnp.array([24.0, 15.0, 0.0]), jnp.array([1.0, 0.0])
     entered_at, worst = None, np.inf
     no_box = jnp.zeros(1, bool)
-    for i in range(150):
-        st, cmd, info = control(cfg, w, r, st, pose, vel, 0.1 * i)
-        if entered_at is None and int(st.mode) == ctl.TURN:
-            entered_at = float(vel[0])
-        vel = cmd
+
+    @jax.jit      # one program a period (eagerly, dispatching its ops one by one took ~30 s)
+    def period(st, pose, vel, t):
+        st, cmd, _ = control(cfg, w, r, st, pose, vel, t)
         pose = pose + jnp.array([cmd[0] * jnp.cos(pose[2]) * 0.1, cmd[0] * jnp.sin(pose[2]) * 0.1,
                                  cmd[1] * 0.1])
-        worst = min(worst, float(static_clearance_xy(w, pose[0], pose[1], no_box)))
+        return st, cmd, pose, static_clearance_xy(w, pose[0], pose[1], no_box)
+
+    for i in range(150):
+        st, cmd, new_pose, clear = period(st, pose, vel, jnp.float32(0.1 * i))
+        if entered_at is None and int(st.mode) == ctl.TURN:
+            entered_at = float(vel[0])
+        vel, pose = cmd, new_pose
+        worst = min(worst, float(clear))
     assert entered_at is not None and entered_at > 0.5     # the recovery began at speed
     assert worst >= dwa.radius                             # and never touched the wall
     assert float(jnp.cos(pose[2])) < 0.5                   # it turned towards the target
