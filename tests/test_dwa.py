@@ -449,35 +449,36 @@ def test_moving_patrol_predicts_the_disc_that_turns_back_at_its_end():
     """moving_patrol: a disc 0.1 m before the end of its segment, moving away from the robot,
     turns back in 0.17 s. At constant velocity it stays ahead of a robot that follows it at full
     speed, so that rollout is admissible; on its patrol it comes back and meets the rollout too
-    soon to brake (inadmissible). Where no disc turns back within the horizon the two predictions agree."""
+    soon to brake (inadmissible). Where no disc turns back within the horizon the two
+    predictions agree."""
     from ghho_jax.dwa.planner import window
 
     w = world_of(empty(), moving=[[10.0, CY, 13.0, CY, 0.6, 0.4]])
     t = 2.9 / 0.6                                          # the disc at x = 12.9, moving +x
     np.testing.assert_allclose(np.asarray(moving_state(w, jnp.float32(t))[0])[0], [12.9, CY],
                                atol=1e-4)
-    state = jnp.array([11.8, CY, 0.0, 0.65, 0.0], jnp.float32)
     goal = jnp.array([20.0, CY], jnp.float32)
 
-    def admissible(**kw):
-        cfg = default_config("qbot2e", safety_distance=0.05, record_candidates=True,
-                             moving_reverse=False, moving_reach=False, **kw)
-        _, _, info = dwa_step(cfg, w, state, goal, t, jnp.zeros((1,), bool))
-        vs, ws = (np.asarray(a) for a in window(cfg, state[3], state[4]))
-        fast = (vs == vs.max()) & (np.abs(ws) < 1e-6)
-        assert fast.sum() == 1
-        return bool(np.asarray(info.candidate_admissible)[fast][0])
-
-    assert admissible() and not admissible(moving_patrol=True)
-    t_far = 0.5 / 0.6                                      # at x = 10.5, moving +x: no turn in 2 s
-    state_far = jnp.array([7.0, CY, 0.0, 0.65, 0.0], jnp.float32)
-    outs = []
-    for patrol in (False, True):
+    def admissible(state, t, patrol):
+        """The window's samples and which of them are admissible."""
         cfg = default_config("qbot2e", safety_distance=0.05, record_candidates=True,
                              moving_reverse=False, moving_reach=False, moving_patrol=patrol)
-        outs.append(np.asarray(dwa_step(cfg, w, state_far, goal, t_far,
-                                        jnp.zeros((1,), bool))[2].candidate_admissible))
-    np.testing.assert_array_equal(outs[0], outs[1])
+        _, _, info = dwa_step(cfg, w, state, goal, t, jnp.zeros((1,), bool))
+        vs, ws = (np.asarray(a) for a in window(cfg, state[3], state[4]))
+        return vs, ws, np.asarray(info.candidate_admissible)
+
+    state = jnp.array([11.8, CY, 0.0, 0.65, 0.0], jnp.float32)
+    fast = []
+    for patrol in (False, True):
+        vs, ws, ok = admissible(state, t, patrol)
+        straight = (vs == vs.max()) & (np.abs(ws) < 1e-6)      # full speed ahead
+        assert straight.sum() == 1
+        fast.append(bool(ok[straight][0]))
+    assert fast == [True, False]
+    t_far = 0.5 / 0.6                                      # at x = 10.5, moving +x: no turn in 2 s
+    state_far = jnp.array([7.0, CY, 0.0, 0.65, 0.0], jnp.float32)
+    np.testing.assert_array_equal(admissible(state_far, t_far, False)[2],
+                                  admissible(state_far, t_far, True)[2])
 
 
 def test_the_qbot_samples_only_what_its_wheels_can_drive():
