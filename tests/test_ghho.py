@@ -179,6 +179,18 @@ def test_default_ghho_feasible_on_paper_40_small_budget():
     assert again[0].extra["curve"] == res[2].extra["curve"]
 
 
+def test_a_run_whose_levy_draw_has_zero_radius_returns_a_feasible_path():
+    # paper-50, (37, 16) -> (0, 38), seed 170845, the suites' clearance: a Levy step of this run
+    # was NaN (hho.levy_step), its hawk became the rabbit and the host decode raised IndexError
+    from ghho_jax.maps.builtin import builtin_map
+
+    gm = builtin_map("paper-50")
+    res = planning.get_planner_each("ghho")([gm], [(37, 16)], [(0, 38)], seeds=[170845],
+                                             config={"clearance": 0.326})
+    assert res[0].success, res[0].reason
+    assert res[0].extra["n_bad"] == 0 and math.isfinite(res[0].length)
+
+
 def test_improved_preset_keeps_the_raw_result_and_is_never_longer():
     from ghho_jax.reference import anyangle
 

@@ -40,6 +40,19 @@ def test_levy_sigma_and_statistics():
     assert (np.abs(lf) > 20 * m).mean() == pytest.approx((np.abs(ref) > 20 * np.median(np.abs(ref))).mean(), rel=0.1)
 
 
+def test_levy_step_is_finite_where_the_box_muller_radius_is_zero():
+    # u = v = 0 (a zero radius, once in 2^24 draws) gave 0 * inf = NaN; v = 0 alone gave inf
+    u = jnp.asarray([0.0, 1.0, -0.5, 0.3, 1e-3], jnp.float32)
+    v = jnp.asarray([0.0, 0.0, 0.0, 0.7, -2.0], jnp.float32)
+    for beta in (1.5, 0.3):
+        lf = np.asarray(hho.levy_step(u, v, beta))
+        assert np.all(np.isfinite(lf)) and lf[0] == 0.0
+        assert lf[1] > 1e15 and lf[2] < -1e15           # still far beyond any bound
+    lf = np.asarray(hho.levy_step(u, v, 1.5))
+    ref = 0.01 * hho.levy_sigma(1.5) * u[3:] / np.abs(v[3:]) ** (1 / 1.5)
+    np.testing.assert_allclose(lf[3:], ref, rtol=1e-6)   # the other draws: the formula
+
+
 def test_escape_energy_schedule():
     t = np.arange(200)
     e = np.asarray(hho.escape_energy(1.0, t, 200))

@@ -475,8 +475,12 @@ def _result(name, params, grid_map, start, goal, spec, prob_np, info, out: RunOu
     res = grid_map.resolution
     clearance = float(params.clearance)
     x = out.best_x[i].astype(np.float64)
-    _, nbad = enc.fitness(spec, prob_np, x, np)
-    path = enc.host_path(spec, prob_np, x, info.get("frame"))
+    finite = bool(np.all(np.isfinite(x)))    # a numerical fault is reported, never decoded
+    if finite:
+        _, nbad = enc.fitness(spec, prob_np, x, np)
+        path = enc.host_path(spec, prob_np, x, info.get("frame"))
+    else:
+        nbad, path = -1, np.zeros((0, 2))
     extra: dict[str, Any] = {
         "curve": out.curve[i].astype(float).tolist(),
         "fitness": float(out.best_fit[i]),
@@ -493,9 +497,10 @@ def _result(name, params, grid_map, start, goal, spec, prob_np, info, out: RunOu
         **{k: v for k, v in info.items() if k not in ("encoding", "frame")},
     }
     reason = None
-    ok = int(nbad) == 0 and path_ok_map(grid_map, path, clearance)
+    ok = finite and int(nbad) == 0 and path_ok_map(grid_map, path, clearance)
     if not ok:
-        reason = ("no feasible path found" if int(nbad) > 0
+        reason = ("non-finite best position" if not finite
+                  else "no feasible path found" if int(nbad) > 0
                   else "best path failed the float64 exact check")
     if not ok and getattr(params, "refine_astar", False):
         fb = _failed(name, params, grid_map, start, goal, seed, reason)

@@ -139,10 +139,20 @@ def levy(s, shape, beta: float = 1.5, scale: float = 0.01):
     :mod:`ghho_jax.planners.rng` stream (or a ``jax.random`` key)."""
     if not _is_stream(s):
         s = rng.stream(s)
+    return levy_step(*rng.normal_pair(s, shape), beta, scale)
+
+
+def levy_step(u, v, beta: float = 1.5, scale: float = 0.01):
+    """LF from its two normals, always finite. The Box-Muller pair shares one radius, which is
+    exactly 0 once in 2^24 draws: then u = v = 0 and 0 / 0^(1/beta) would be NaN (and a hawk at
+    NaN passes the fitness, its cells read at clamped indices). So |v| is floored at the smallest
+    normal float32 (which changes only v = 0: any other |v| is > 1e-11) and the exponent capped
+    at 80 (which binds only for beta < 0.32); a step that was +-inf is now one far beyond the
+    bounds, so after the clip it is the same."""
     import jax.numpy as jnp
 
-    u, v = rng.normal_pair(s, shape)
-    return (scale * levy_sigma(beta)) * u * jnp.exp(jnp.log(jnp.abs(v)) * (-1.0 / beta))
+    av = jnp.maximum(jnp.abs(v), jnp.finfo(jnp.float32).tiny)
+    return (scale * levy_sigma(beta)) * u * jnp.exp(jnp.minimum(jnp.log(av) * (-1.0 / beta), 80.0))
 
 
 def _is_stream(s) -> bool:
