@@ -69,6 +69,25 @@ def use_cpu_cores(n: int | None = None) -> int | None:
     return n
 
 
+GPU_DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops"
+
+
+def deterministic_gpu_ops() -> bool:
+    """Ask XLA for deterministic GPU kernels (``--xla_gpu_deterministic_ops=true`` in
+    ``XLA_FLAGS``). Without it two runs of the same GHHO batch on one H200 gave different plans
+    in 3 of 2000 runs (the last float bits, then the search); with it two runs agreed on all 2000
+    and took no longer (docs/scaling.md). The CPU is unaffected. Like :func:`use_cpu_cores` it
+    must run before JAX starts a backend, and does nothing once ``jax`` is imported or when
+    ``XLA_FLAGS`` already names the flag (so ``=false`` there turns it off). Returns whether it
+    set the flag."""
+    import sys
+
+    if "jax" in sys.modules or GPU_DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", ""):
+        return False
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {GPU_DETERMINISTIC_FLAG}=true".strip()
+    return True
+
+
 def select_devices(devices: int | None = None) -> list:
     """The first ``devices`` devices JAX sees (all of them for None)."""
     import jax

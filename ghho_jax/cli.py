@@ -371,11 +371,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from ghho_jax.batch import use_cpu_cores
+    from ghho_jax.batch import deterministic_gpu_ops, use_cpu_cores
     from ghho_jax.compile_cache import enable
 
     try:
         use_cpu_cores()  # every CPU core a JAX device, set before JAX starts (ghho_jax/batch.py)
+        deterministic_gpu_ops()  # the same GPU run twice gives the same result (ghho_jax/batch.py)
         enable()         # compiled programs kept across runs (ghho_jax/compile_cache.py)
         return int(args.func(args) or 0)
     except (InputError, OSError) as exc:

@@ -126,6 +126,30 @@ def test_bad_batch_inputs():
         run_batch(lambda r: r, {"a": np.zeros(3)}, devices=999)
 
 
+def test_deterministic_gpu_ops_sets_the_flag_before_jax_starts_only():
+    env = {**os.environ, "XLA_FLAGS": " ".join(
+        f for f in os.environ.get("XLA_FLAGS", "").split() if "deterministic_ops" not in f)}
+    out = run_json_script("""
+        import json, os
+        from ghho_jax.batch import deterministic_gpu_ops
+        first = deterministic_gpu_ops()
+        flags = os.environ["XLA_FLAGS"]
+        again = deterministic_gpu_ops()           # already named: left as it is
+        import jax
+        print(json.dumps({"first": first, "again": again, "n": flags.count("deterministic_ops"),
+                          "set": "--xla_gpu_deterministic_ops=true" in flags,
+                          "devices": jax.device_count() >= 1}))
+    """, env=env)
+    assert out == {"first": True, "again": False, "n": 1, "set": True, "devices": True}
+    off = run_json_script("""
+        import json, os
+        import jax
+        from ghho_jax.batch import deterministic_gpu_ops
+        print(json.dumps({"set": deterministic_gpu_ops(), "flags": os.environ.get("XLA_FLAGS", "")}))
+    """, env=env)
+    assert off["set"] is False and "deterministic_ops" not in off["flags"]   # JAX imported first
+
+
 def test_use_cpu_cores_splits_the_cpu_before_jax_starts():
     """One JAX CPU device per requested core; a no-op once JAX is imported; a bad
     ``GHHO_JAX_CPU_DEVICES`` is named in the CLI's one-line error (exit 2)."""

@@ -35,3 +35,6 @@ def test_chunked_suite_runs_chunks_and_resumes(tmp_path):
     assert nav_suites.main(["merge", str(tmp_path / "m"), *(str(f.parent) for f in files)]) == 0
     merged = json.loads(next((tmp_path / "m").glob("*.json")).read_text())
     assert merged["seeds"] == [500, 501, 502, 503] and len(merged["episodes"]) == 4
+    parts = [json.loads(f.read_text()) for f in files]
+    for k in ("global_s", "episodes_s"):                           # summed, not the first chunk's
+        assert merged["timings"][k] == pytest.approx(sum(p["timings"][k] for p in parts))

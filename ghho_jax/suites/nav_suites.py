@@ -224,7 +224,7 @@ def merge(argv) -> int:
     """``merge OUT DIR [DIR ...]``: the batch files of the same (suite, planner, robot, backend)
     in the folders, run as chunks of seeds, joined into one file each in ``OUT``: episodes and
     seeds concatenated (in folder order), the summary recomputed from the joined rows, wall
-    times summed, the chunks' commands kept. A seed that occurs in two chunks is an error."""
+    times and timings summed, the chunks' commands kept. A seed that occurs in two chunks is an error."""
     from ghho_jax.nav.stats import summarise
 
     ap = argparse.ArgumentParser(prog="nav_suites merge")
@@ -245,6 +245,8 @@ def merge(argv) -> int:
         rows = [r for p in parts for r in p["episodes"]]
         merged = {**parts[0], "seeds": seeds, "episodes": rows, "summary": summarise(rows),
                   "wall_s": sum(p["wall_s"] for p in parts),
+                  "timings": {k: sum(p.get("timings", {}).get(k, 0.0) for p in parts)
+                              for k in parts[0].get("timings", {})},
                   "scenarios_not_made": [f for p in parts for f in p.get("scenarios_not_made", [])],
                   "command": _whole_command(parts[0].get("command", "?"), seeds, args.out),
                   "chunk_commands": [p.get("command", "?") for p in parts]}
@@ -382,11 +384,12 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args, argv) -> int:
     # the command that reproduces the batch files
     args.command = "python -m ghho_jax.suites.nav_suites " + shlex.join(argv)
-    from ghho_jax.batch import use_cpu_cores
+    from ghho_jax.batch import deterministic_gpu_ops, use_cpu_cores
     from ghho_jax.compile_cache import enable
     from ghho_jax.scenarios import get_scenario, random_scenarios, scenario_names
 
     use_cpu_cores()     # one JAX device per CPU core, as the CLI does
+    deterministic_gpu_ops()   # as the CLI does
     enable()            # compiled programs kept across runs, as the CLI does
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
