@@ -42,10 +42,10 @@ from ghho_jax.dwa import controller as ctl
 from ghho_jax.dwa.config import DWAConfig, default_config
 from ghho_jax.errors import InputError, check_number
 from ghho_jax.nav import planning, setup
+from ghho_jax.scenarios import DEFAULT_PROFILE   # the one default robot (shown in --help)
 
 NAV_PLANNERS = ("hho", "ghho", "dwa", "ghho-dwa", "ghho-dwa-replan")
 BACKENDS = ("kinematic", "native", "mjx")
-DEFAULT_PROFILE = "paper"
 TURN_ANGLE_TOL = math.radians(10.0)
 TURN_SIMPLIFY = 0.5          # x radius: RDP tolerance of a driven trajectory before counting turns
 #: The global planner of each navigation planner (``global_algo`` overrides it): the paper's
