@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import pathlib
 import subprocess
 import sys
 from pathlib import Path
@@ -150,3 +151,26 @@ def test_every_command_has_help_with_examples(capsys):
             main([cmd, "--help"])
         assert exc.value.code == 0
         assert "examples:" in capsys.readouterr().out, cmd
+
+
+def test_versions_name_the_package_source_by_a_digest_that_follows_its_code(tmp_path):
+    import importlib.util
+    import shutil
+
+    from ghho_jax.versions import package_versions
+
+    digest = package_versions()["ghho_jax_source"]
+    assert len(digest) == 12 and int(digest, 16) >= 0
+
+    def digest_of(root):
+        spec = importlib.util.spec_from_file_location(f"v{id(root)}", root / "versions.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod.source_digest()
+
+    pkg = pathlib.Path(__file__).resolve().parents[1] / "ghho_jax"
+    copy = tmp_path / "a" / "ghho_jax"
+    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert digest_of(copy) == digest                      # the same code, wherever it lies
+    (copy / "geometry.py").write_text((copy / "geometry.py").read_text() + "\n# changed\n")
+    assert digest_of(copy) != digest
