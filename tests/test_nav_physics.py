@@ -3,6 +3,8 @@ native MuJoCo episodes arrive as the kinematic ones do, without contact, and the
 physics episode reproduces the commands it sent."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,8 @@ pytest.importorskip("mujoco")
 from ghho_jax.nav import replay  # noqa: E402
 from ghho_jax.nav.navigate import navigate  # noqa: E402
 from ghho_jax.scenarios import get_scenario  # noqa: E402
+
+from conftest import run_json_script, without_test_xla_opt  # noqa: E402
 
 
 @pytest.mark.parametrize("name", ["unknown-1", "dynamic-1"])
@@ -33,3 +37,34 @@ def test_native_physics_arrives_like_the_kinematic_runner(name):
     # (tests/conftest.py) their last bits may differ and flip a near-tie between two samples
     # (1 step of 1149 on dynamic-1; at XLA's default level, what users run, none)
     assert replay.agreement(rep, phy.traces["v_cmd"][0][v], phy.traces["w_cmd"][0][v]) >= 0.995
+
+
+@pytest.mark.slow
+def test_an_mjx_episode_does_not_depend_on_its_batch():
+    """Seed 0 of ``dynamic-1`` alone and as the middle one of three seeds: the same 300 MJX
+    steps, bit for bit. MJX's vmapped step changes its last float bits with the batch width (at
+    widths 1 and 3 these traces differed), so physics episodes run at the fixed width of
+    ``episode_device_batch`` on the CPU. In a subprocess at XLA's default optimisation level:
+    the width dependence is the users' compilation (tests/conftest.py). ~60 s (MJX compiles)."""
+    pytest.importorskip("mujoco.mjx")
+    code = """
+        import json, os
+        import numpy as np
+        from ghho_jax.nav.navigate import navigate
+        from ghho_jax.scenarios import get_scenario
+
+        sc = get_scenario("dynamic-1")
+        kw = dict(profile="qbot2e", global_algo="anyangle", backend="mjx", max_steps=300)
+        a = navigate(sc, "ghho-dwa-replan", [0], **kw).traces
+        b = navigate(sc, "ghho-dwa-replan", [5, 0, 6], **kw).traces
+        va, vb = a["valid"][0], b["valid"][1]
+        same = [bool(np.array_equal(a[k][0][va], b[k][1][vb]))
+                for k in ("x", "y", "theta", "v_cmd", "w_cmd")]
+        print(json.dumps({"same": same, "steps": [int(va.sum()), int(vb.sum())],
+                          "xla_flags": os.environ.get("XLA_FLAGS", "")}))
+    """
+    out = run_json_script(code, env={**os.environ, "XLA_FLAGS": without_test_xla_opt(
+        os.environ.get("XLA_FLAGS", ""))})
+    assert "optimization_level" not in out["xla_flags"]
+    assert out["steps"] == [300, 300]
+    assert out["same"] == [True] * 5

@@ -251,7 +251,8 @@ def navigate(scenarios: Any, planner: str, seeds: Sequence[int], *, profile: str
             from ghho_jax.nav.physics import run_physics
 
             out, note = run_physics(cfg, scs_run, world, stacked, starts[run], max_steps,
-                                    backend=backend, replanner=replanner, active=on)
+                                    backend=backend, replanner=replanner, active=on,
+                                    device_batch=device_batch)
     if inverse is not None:
         out = expand(out, inverse)
     timings["episodes_s"] = time.perf_counter() - t1

@@ -92,20 +92,21 @@ def _clear_fn() -> Any:
     return jax.jit(jax.vmap(true_clearance, in_axes=(None, 0, 0)))
 
 
-def _group(cfg, sc, world, routes, starts, max_steps, backend, replanner, active, index):
-    """One scenario's episodes (they share the arena's obstacle slots)."""
+def _sim_scenarios(sc: Any, starts: np.ndarray) -> list:
+    """The simulator's scenario of each episode of ``sc`` (its start pose, the goal's centre)."""
     from ghho_jax.sim import Scenario as SimScenario
-    from ghho_jax.sim import arena_for, make_sim
 
-    b = len(starts)
     gm = sc.grid_map
     goal = setup.cell_centre(gm, sc.goal)
-    obstacles = physics_obstacles(sc)
-    sims = [SimScenario(gm, (float(s[0]), float(s[1]), float(s[2])), (float(goal[0]), float(goal[1])),
-                        tuple(obstacles), sc.name) for s in starts]
-    kw, note = robot_model_args(cfg.dwa)
-    arena = arena_for(sims, control_dt=float(cfg.dt), **kw)
-    sim = make_sim(arena, backend)
+    obstacles = tuple(physics_obstacles(sc))
+    return [SimScenario(gm, (float(s[0]), float(s[1]), float(s[2])), (float(goal[0]), float(goal[1])),
+                        obstacles, sc.name) for s in starts]
+
+
+def _group(cfg, sc, world, routes, starts, max_steps, sim, replanner, active, index):
+    """Episodes of one scenario on ``sim`` (they share the arena's obstacle slots)."""
+    b = len(starts)
+    sims = _sim_scenarios(sc, starts)
     control = _control_fn(cfg)
     clear_fn = _clear_fn()
     keys = ("t", "x", "y", "theta", "v", "w", "v_cmd", "w_cmd", "clearance", "target_x", "target_y",
@@ -113,122 +114,157 @@ def _group(cfg, sc, world, routes, starts, max_steps, backend, replanner, active
     tr = {k: np.zeros((b, max_steps), bool if k == "valid" else (np.int32 if k == "mode" else np.float32))
           for k in keys}
     routes = ctl.Route(*(np.array(a) for a in routes))
-    try:
-        state = sim.reset(sims)
-        pose0 = np.asarray(state.pose, np.float32)
-        cst = jax.tree_util.tree_map(np.array, _init_fn(cfg)(world, routes, pose0,
-                                                             np.asarray(state.t, np.float32)))
-        cst = ctl.CtrlState(*cst)
-        done = ~np.asarray(active, bool)
-        collision = np.zeros(b, bool)
-        failed = np.zeros(b, bool)
-        no_way = np.zeros(b, bool)
-        reasons: list[str | None] = [None] * b
-        length = np.zeros(b)
-        min_clear = np.asarray(clear_fn(world, pose0[:, :2], np.asarray(state.t, np.float32)), float)
-        steps = np.zeros(b, int)
-        route_log: list[list[Any]] = [[] for _ in range(b)]
-        n_run = 0
-        for n in range(max_steps):
-            live = ~done & ~np.asarray(cst.done)
-            if not live.any():
-                break
-            pose = np.asarray(state.pose, np.float32)
-            vel = np.asarray(state.vel, np.float32)
-            t = np.asarray(state.t, np.float32)
-            new, cmd, target, mode = control(world, routes, cst, pose, vel, t)
-            new = ctl.CtrlState(*(np.array(a) for a in new))
-            cmd = np.where(live[:, None], np.asarray(cmd, np.float64), 0.0)
-            cst = ctl.CtrlState(*(np.where(live.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, o)
-                                  for a, o in zip(new, cst)))
-            # the episode ended at this control call (goal, gave up): not stepped further
-            live = live & ~np.asarray(cst.done)
-            state = sim.step(state, cmd)
-            n_run = n + 1
-            pose1 = np.asarray(state.pose, np.float32)
-            t1 = np.asarray(state.t, np.float32)
-            vel1 = np.asarray(state.vel, np.float32)
-            clear = np.asarray(clear_fn(world, pose1[:, :2], t1), float)
-            f_now = np.asarray(state.failed) & live
-            c_now = np.asarray(state.collided) & live & ~f_now
-            for i in np.nonzero(f_now)[0]:
-                reasons[i] = "physics NaN: " + (list(state.reason)[i] or "non-finite state")
-            for key, val in (("t", t1), ("x", pose1[:, 0]), ("y", pose1[:, 1]), ("theta", pose1[:, 2]),
-                             ("v", vel1[:, 0]), ("w", vel1[:, 1]), ("v_cmd", cmd[:, 0]),
-                             ("w_cmd", cmd[:, 1]), ("clearance", clear), ("target_x", target[:, 0]),
-                             ("target_y", target[:, 1]), ("mode", mode)):
-                tr[key][:, n] = np.where(live, val, tr[key][:, n - 1] if n else val)
-            tr["valid"][:, n] = live
-            length += np.where(live, np.hypot(*(pose1[:, :2] - pose[:, :2]).T), 0.0)
-            min_clear = np.where(live, np.minimum(min_clear, clear), min_clear)
-            steps += live
-            failed |= f_now
-            collision |= c_now
-            done = done | f_now | c_now
-            # replanning requests, answered before the next period
-            ask = np.nonzero(np.asarray(cst.replan) & ~done & ~np.asarray(cst.done))[0]
-            for i in ask:
-                robot = np.concatenate([pose1[i], vel1[i]])
-                r = replanner(int(index[i]), robot, np.asarray(cst.sensed[i]), float(t1[i])) \
-                    if replanner is not None else "keep"
-                one = ctl.CtrlState(*(a[i] for a in cst))
-                if r is None:
-                    no_way[i] = True
-                    done[i] = True
-                    continue
-                if isinstance(r, str):
-                    route_log[i].append((int(steps[i]), None))
-                    one = ctl.keep_route(one, t1[i])
-                else:
+    state = sim.reset(sims)
+    pose0 = np.asarray(state.pose, np.float32)
+    cst = jax.tree_util.tree_map(np.array, _init_fn(cfg)(world, routes, pose0,
+                                                         np.asarray(state.t, np.float32)))
+    cst = ctl.CtrlState(*cst)
+    done = ~np.asarray(active, bool)
+    collision = np.zeros(b, bool)
+    failed = np.zeros(b, bool)
+    no_way = np.zeros(b, bool)
+    reasons: list[str | None] = [None] * b
+    length = np.zeros(b)
+    min_clear = np.asarray(clear_fn(world, pose0[:, :2], np.asarray(state.t, np.float32)), float)
+    steps = np.zeros(b, int)
+    route_log: list[list[Any]] = [[] for _ in range(b)]
+    n_run = 0
+    for n in range(max_steps):
+        live = ~done & ~np.asarray(cst.done)
+        if not live.any():
+            break
+        pose = np.asarray(state.pose, np.float32)
+        vel = np.asarray(state.vel, np.float32)
+        t = np.asarray(state.t, np.float32)
+        new, cmd, target, mode = control(world, routes, cst, pose, vel, t)
+        new = ctl.CtrlState(*(np.array(a) for a in new))
+        cmd = np.where(live[:, None], np.asarray(cmd, np.float64), 0.0)
+        cst = ctl.CtrlState(*(np.where(live.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, o)
+                              for a, o in zip(new, cst)))
+        # the episode ended at this control call (goal, gave up): not stepped further
+        live = live & ~np.asarray(cst.done)
+        state = sim.step(state, cmd)
+        n_run = n + 1
+        pose1 = np.asarray(state.pose, np.float32)
+        t1 = np.asarray(state.t, np.float32)
+        vel1 = np.asarray(state.vel, np.float32)
+        clear = np.asarray(clear_fn(world, pose1[:, :2], t1), float)
+        f_now = np.asarray(state.failed) & live
+        c_now = np.asarray(state.collided) & live & ~f_now
+        for i in np.nonzero(f_now)[0]:
+            reasons[i] = "physics NaN: " + (list(state.reason)[i] or "non-finite state")
+        for key, val in (("t", t1), ("x", pose1[:, 0]), ("y", pose1[:, 1]), ("theta", pose1[:, 2]),
+                         ("v", vel1[:, 0]), ("w", vel1[:, 1]), ("v_cmd", cmd[:, 0]),
+                         ("w_cmd", cmd[:, 1]), ("clearance", clear), ("target_x", target[:, 0]),
+                         ("target_y", target[:, 1]), ("mode", mode)):
+            tr[key][:, n] = np.where(live, val, tr[key][:, n - 1] if n else val)
+        tr["valid"][:, n] = live
+        length += np.where(live, np.hypot(*(pose1[:, :2] - pose[:, :2]).T), 0.0)
+        min_clear = np.where(live, np.minimum(min_clear, clear), min_clear)
+        steps += live
+        failed |= f_now
+        collision |= c_now
+        done = done | f_now | c_now
+        # replanning requests, answered before the next period
+        ask = np.nonzero(np.asarray(cst.replan) & ~done & ~np.asarray(cst.done))[0]
+        for i in ask:
+            robot = np.concatenate([pose1[i], vel1[i]])
+            r = replanner(int(index[i]), robot, np.asarray(cst.sensed[i]), float(t1[i])) \
+                if replanner is not None else "keep"
+            one = ctl.CtrlState(*(a[i] for a in cst))
+            if r is None:
+                no_way[i] = True
+                done[i] = True
+                continue
+            if isinstance(r, str):
+                route_log[i].append((int(steps[i]), None))
+                one = ctl.keep_route(one, t1[i])
+            else:
+                size = routes.pts.shape[1]
+                if int(r.pts.shape[0]) > size:
+                    routes = ctl.stack_routes([ctl.Route(*(a[k] for a in routes)) for k in range(b)],
+                                              int(r.pts.shape[0]))
                     size = routes.pts.shape[1]
-                    if int(r.pts.shape[0]) > size:
-                        routes = ctl.stack_routes([ctl.Route(*(a[k] for a in routes)) for k in range(b)],
-                                                  int(r.pts.shape[0]))
-                        size = routes.pts.shape[1]
-                    r = ctl.make_route(np.asarray(r.pts[:int(r.n)]), size)
-                    for a, v in zip(routes, r):
-                        a[i] = v
-                    route_log[i].append((int(steps[i]), r))
-                    one = ctl.new_route(cfg, one, r, pose1[i], t1[i])
-                for a, v in zip(cst, one):
-                    a[i] = np.asarray(v)
-        out = {k: v[:, :max(n_run, 1)] for k, v in tr.items()}
-        c = cst
-        res = {"reached": np.asarray(c.reached) & ~collision & ~failed, "collision": collision,
-               "stuck": np.asarray(c.stuck), "no_way": no_way, "failed": failed,
-               "steps": steps, "length": length, "min_clear": min_clear,
-               "time_to_goal": np.asarray(c.t_goal, float),     # physics time starts at 0
-               "replans": np.asarray(c.replans), "turn_avg": np.asarray(c.turn_avg),
-               "speed_avg": np.asarray(c.speed_avg), "off_route": np.asarray(c.off_route),
-               "route_log": route_log, "traces": out, "reasons": reasons}
-        return res, note
-    finally:
-        close = getattr(sim, "close", None)
-        if close is not None:
-            close()
+                r = ctl.make_route(np.asarray(r.pts[:int(r.n)]), size)
+                for a, v in zip(routes, r):
+                    a[i] = v
+                route_log[i].append((int(steps[i]), r))
+                one = ctl.new_route(cfg, one, r, pose1[i], t1[i])
+            for a, v in zip(cst, one):
+                a[i] = np.asarray(v)
+    out = {k: v[:, :max(n_run, 1)] for k, v in tr.items()}
+    c = cst
+    res = {"reached": np.asarray(c.reached) & ~collision & ~failed, "collision": collision,
+           "stuck": np.asarray(c.stuck), "no_way": no_way, "failed": failed,
+           "steps": steps, "length": length, "min_clear": min_clear,
+           "time_to_goal": np.asarray(c.t_goal, float),     # physics time starts at 0
+           "replans": np.asarray(c.replans), "turn_avg": np.asarray(c.turn_avg),
+           "speed_avg": np.asarray(c.speed_avg), "off_route": np.asarray(c.off_route),
+           "route_log": route_log, "traces": out, "reasons": reasons}
+    return res
+
+
+def _chunks(idx: np.ndarray, width: int | None) -> list[tuple[np.ndarray, int]]:
+    """``idx`` in consecutive chunks of ``width`` (None: one chunk), the last one padded by
+    repeating its last index: (chunk, number of real entries)."""
+    if width is None or len(idx) <= 0:
+        return [(idx, len(idx))]
+    out = []
+    for k in range(0, len(idx), width):
+        part = idx[k:k + width]
+        out.append((np.concatenate([part, np.repeat(part[-1:], width - len(part))]), len(part)))
+    return out
+
+
+def _rows(res: dict[str, Any], m: int) -> dict[str, Any]:
+    """The first ``m`` episodes of a :func:`_group` result (the chunk's padding dropped)."""
+    return {k: ({kk: vv[:m] for kk, vv in v.items()} if k == "traces" else v[:m])
+            for k, v in res.items()}
 
 
 def run_physics(cfg: ctl.ControllerConfig, scenarios: Sequence[Any], world: Any, routes: ctl.Route,
                 starts: np.ndarray, max_steps: int, *, backend: str = "native",
-                replanner: Any = None, active: Any = None) -> tuple[dict[str, Any], str]:
-    """Physics episodes, one simulator batch per distinct scenario; the same result layout as
-    :func:`ghho_jax.nav.runner.run_episodes` (plus ``failed`` and ``reasons``)."""
+                replanner: Any = None, active: Any = None,
+                device_batch: int | None = None) -> tuple[dict[str, Any], str]:
+    """Physics episodes, one simulator per distinct scenario; the same result layout as
+    :func:`ghho_jax.nav.runner.run_episodes` (plus ``failed`` and ``reasons``).
+
+    The episodes of a scenario run in chunks of the fixed width
+    :func:`ghho_jax.planners.common.episode_device_batch` (8 on the CPU, the last chunk padded
+    with inactive copies; the whole scenario at once on a GPU), so on the CPU an episode's result
+    does not depend on which other episodes share its batch: MJX's vmapped step, like the
+    controller's, changes its last float bits with the batch width, and a long episode turns
+    those into another trajectory."""
+    from ghho_jax.planners.common import episode_device_batch
+    from ghho_jax.sim import arena_for, make_sim
+
     if backend not in ("native", "mjx"):
         raise InputError("backend", backend, "physics backends are ['native', 'mjx']")
     b = len(scenarios)
     active = np.ones(b, bool) if active is None else np.asarray(active, bool)
+    width = episode_device_batch(device_batch)
     groups: dict[int, list[int]] = {}
     for i, sc in enumerate(scenarios):
         groups.setdefault(id(sc), []).append(i)
-    parts, note = {}, ""
+    parts = {}
+    kw, note = robot_model_args(cfg.dwa)
     routes = ctl.Route(*(np.asarray(a) for a in routes))
     for idx in groups.values():
         idx = np.asarray(idx)
         sc = scenarios[idx[0]]
         w = setup.world_for(sc)
-        sub = ctl.Route(*(a[idx] for a in routes))
-        res, note = _group(cfg, sc, w, sub, starts[idx], max_steps, backend, replanner, active[idx], idx)
-        parts[tuple(idx)] = res
+        arena = arena_for(_sim_scenarios(sc, starts[idx[:1]]), control_dt=float(cfg.dt), **kw)
+        sim = make_sim(arena, backend)
+        try:
+            for chunk, m in _chunks(idx, width):
+                on = active[chunk] & (np.arange(len(chunk)) < m)
+                sub = ctl.Route(*(a[chunk] for a in routes))
+                res = _group(cfg, sc, w, sub, starts[chunk], max_steps, sim, replanner, on, chunk)
+                parts[tuple(chunk[:m])] = _rows(res, m)
+        finally:
+            close = getattr(sim, "close", None)
+            if close is not None:
+                close()
     t_len = max(r["traces"]["x"].shape[1] for r in parts.values())
     out: dict[str, Any] = {}
     for key in ("reached", "collision", "stuck", "no_way", "failed", "steps", "length", "min_clear",
