@@ -40,12 +40,13 @@ def test_native_physics_arrives_like_the_kinematic_runner(name):
 
 
 @pytest.mark.slow
-def test_an_mjx_episode_does_not_depend_on_its_batch():
-    """Seed 0 of ``dynamic-1`` alone and as the middle one of three seeds: the same 300 MJX
-    steps, bit for bit. MJX's vmapped step changes its last float bits with the batch width (at
-    widths 1 and 3 these traces differed), so physics episodes run at the fixed width of
-    ``episode_device_batch`` on the CPU. In a subprocess at XLA's default optimisation level:
-    the width dependence is the users' compilation (tests/conftest.py). ~60 s (MJX compiles)."""
+def test_a_physics_episode_does_not_depend_on_its_batch():
+    """Seed 0 of ``dynamic-1`` alone and as the 7th of eight seeds: the same 300 physics steps,
+    bit for bit, in MJX and in native MuJoCo. MJX's vmapped step gives a lane other last bits at
+    another width (alone and in a batch of three these traces differed) and, at width 8, in
+    lanes 6 and 7; so on the CPU MJX runs one episode a call and native MuJoCo at the
+    controller's fixed width. In a subprocess at XLA's default optimisation level: the width
+    dependence is the users' compilation (tests/conftest.py). ~90 s (MJX compiles)."""
     pytest.importorskip("mujoco.mjx")
     code = """
         import json, os
@@ -54,17 +55,18 @@ def test_an_mjx_episode_does_not_depend_on_its_batch():
         from ghho_jax.scenarios import get_scenario
 
         sc = get_scenario("dynamic-1")
-        kw = dict(profile="qbot2e", global_algo="anyangle", backend="mjx", max_steps=300)
-        a = navigate(sc, "ghho-dwa-replan", [0], **kw).traces
-        b = navigate(sc, "ghho-dwa-replan", [5, 0, 6], **kw).traces
-        va, vb = a["valid"][0], b["valid"][1]
-        same = [bool(np.array_equal(a[k][0][va], b[k][1][vb]))
+        same = {}
+        for backend in ("mjx", "native"):
+            kw = dict(profile="qbot2e", global_algo="anyangle", backend=backend, max_steps=300)
+            a = navigate(sc, "ghho-dwa-replan", [0], **kw).traces
+            b = navigate(sc, "ghho-dwa-replan", [5, 6, 7, 8, 9, 10, 0, 11], **kw).traces
+            va, vb = a["valid"][0], b["valid"][6]
+            same[backend] = [int(va.sum()), int(vb.sum())] + [
+                bool(np.array_equal(a[k][0][va], b[k][6][vb]))
                 for k in ("x", "y", "theta", "v_cmd", "w_cmd")]
-        print(json.dumps({"same": same, "steps": [int(va.sum()), int(vb.sum())],
-                          "xla_flags": os.environ.get("XLA_FLAGS", "")}))
+        print(json.dumps({"same": same, "xla_flags": os.environ.get("XLA_FLAGS", "")}))
     """
     out = run_json_script(code, env={**os.environ, "XLA_FLAGS": without_test_xla_opt(
         os.environ.get("XLA_FLAGS", ""))})
     assert "optimization_level" not in out["xla_flags"]
-    assert out["steps"] == [300, 300]
-    assert out["same"] == [True] * 5
+    assert out["same"] == {b: [300, 300] + [True] * 5 for b in ("mjx", "native")}

@@ -36,6 +36,13 @@ from ghho_jax.nav import setup
 
 OBSTACLE_HEIGHT = 1.0
 
+#: Episodes per MJX batch on the CPU (:func:`run_physics`). One: MJX's vmapped step is not the
+#: same function of a lane at every width and position (the same inputs in all 8 lanes of a
+#: width-8 batch gave lanes 6 and 7 other last bits), and on the CPU one episode a call costs
+#: no more per episode (3.6 ms a control period alone, 4.1 ms a lane at width 8, measured on
+#: ``dynamic-4``'s arena).
+MJX_CPU_WIDTH = 1
+
 
 def physics_obstacles(scenario: Any) -> list:
     """The scenario's unknown boxes (static box slots) and moving discs (capsule slots)."""
@@ -229,12 +236,14 @@ def run_physics(cfg: ctl.ControllerConfig, scenarios: Sequence[Any], world: Any,
     """Physics episodes, one simulator per distinct scenario; the same result layout as
     :func:`ghho_jax.nav.runner.run_episodes` (plus ``failed`` and ``reasons``).
 
-    The episodes of a scenario run in chunks of the fixed width
-    :func:`ghho_jax.planners.common.episode_device_batch` (8 on the CPU, the last chunk padded
-    with inactive copies; the whole scenario at once on a GPU), so on the CPU an episode's result
-    does not depend on which other episodes share its batch: MJX's vmapped step, like the
-    controller's, changes its last float bits with the batch width, and a long episode turns
-    those into another trajectory."""
+    On the CPU the episodes of a scenario run in chunks of a fixed width, so that an episode's
+    result does not depend on the other episodes of its batch (a long episode turns different
+    last float bits into another trajectory): native MuJoCo at the controller's width
+    :func:`ghho_jax.planners.common.episode_device_batch` (8; the last chunk padded with
+    inactive copies), MJX one episode at a time (:data:`MJX_CPU_WIDTH`), since MJX's vmapped
+    step gives a lane other last bits at another batch width and, at some widths (8, 16, 24, 32),
+    at another position in the batch. A given ``device_batch`` is used for both; on a GPU each
+    scenario's episodes run as one batch."""
     from ghho_jax.planners.common import episode_device_batch
     from ghho_jax.sim import arena_for, make_sim
 
@@ -243,6 +252,8 @@ def run_physics(cfg: ctl.ControllerConfig, scenarios: Sequence[Any], world: Any,
     b = len(scenarios)
     active = np.ones(b, bool) if active is None else np.asarray(active, bool)
     width = episode_device_batch(device_batch)
+    if backend == "mjx" and device_batch is None and width is not None:
+        width = MJX_CPU_WIDTH
     groups: dict[int, list[int]] = {}
     for i, sc in enumerate(scenarios):
         groups.setdefault(id(sc), []).append(i)
