@@ -44,6 +44,18 @@ CPU_DEVICES_ENV = "GHHO_JAX_CPU_DEVICES"
 _HOST_COUNT_FLAG = "--xla_force_host_platform_device_count"
 
 
+def _flag_settable(flag: str) -> bool:
+    """An XLA start-up flag can still be set: JAX is not imported and ``XLA_FLAGS`` does not
+    name ``flag`` already (the user's setting wins)."""
+    import sys
+
+    return "jax" not in sys.modules and flag not in os.environ.get("XLA_FLAGS", "")
+
+
+def _add_xla_flag(flag: str, value: Any) -> None:
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}={value}".strip()
+
+
 def use_cpu_cores(n: int | None = None) -> int | None:
     """Expose the CPU as ``n`` JAX devices (default: ``GHHO_JAX_CPU_DEVICES``, else every core
     this process may use), so that batches shard over all cores: XLA runs one device's small
@@ -52,9 +64,7 @@ def use_cpu_cores(n: int | None = None) -> int | None:
     Only the CPU platform is affected (GPUs stay as they are). It must run before JAX starts a
     backend: with ``jax`` already imported, or ``XLA_FLAGS`` already naming a host device count,
     it does nothing. Returns the count set, or None."""
-    import sys
-
-    if "jax" in sys.modules or _HOST_COUNT_FLAG in os.environ.get("XLA_FLAGS", ""):
+    if not _flag_settable(_HOST_COUNT_FLAG):
         return None
     if n is None:
         value = os.environ.get(CPU_DEVICES_ENV, "").strip()
@@ -65,7 +75,7 @@ def use_cpu_cores(n: int | None = None) -> int | None:
     os.environ[CPU_DEVICES_ENV] = str(n)           # child processes (the CLI) follow
     if n <= 1:
         return None
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_HOST_COUNT_FLAG}={n}".strip()
+    _add_xla_flag(_HOST_COUNT_FLAG, n)
     return n
 
 
@@ -80,11 +90,9 @@ def deterministic_gpu_ops() -> bool:
     must run before JAX starts a backend, and does nothing once ``jax`` is imported or when
     ``XLA_FLAGS`` already names the flag (so ``=false`` there turns it off). Returns whether it
     set the flag."""
-    import sys
-
-    if "jax" in sys.modules or GPU_DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", ""):
+    if not _flag_settable(GPU_DETERMINISTIC_FLAG):
         return False
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {GPU_DETERMINISTIC_FLAG}=true".strip()
+    _add_xla_flag(GPU_DETERMINISTIC_FLAG, "true")
     return True
 
 

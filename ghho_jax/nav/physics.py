@@ -213,14 +213,13 @@ def _group(cfg, sc, world, routes, starts, max_steps, sim, replanner, active, in
 
 def _chunks(idx: np.ndarray, width: int | None) -> list[tuple[np.ndarray, int]]:
     """``idx`` in consecutive chunks of ``width`` (None: one chunk), the last one padded by
-    repeating its last index: (chunk, number of real entries)."""
-    if width is None or len(idx) <= 0:
+    repeating its last index (:func:`ghho_jax.batch.pad_rows`): (chunk, number of real entries)."""
+    from ghho_jax.batch import pad_rows
+
+    if width is None:
         return [(idx, len(idx))]
-    out = []
-    for k in range(0, len(idx), width):
-        part = idx[k:k + width]
-        out.append((np.concatenate([part, np.repeat(part[-1:], width - len(part))]), len(part)))
-    return out
+    return [(pad_rows(idx[k:k + width], width), len(idx[k:k + width]))
+            for k in range(0, len(idx), width)]
 
 
 def _rows(res: dict[str, Any], m: int) -> dict[str, Any]:
